@@ -1,7 +1,9 @@
 """Recorders and recordings: every step of a closed-loop run, as named channels.
 
 The loop declares its channels once (:func:`twin.loop.channels`) and hands each recorder one row of
-floats per control step. :class:`MemoryRecorder` keeps them as a numpy array; the MCAP recorder
+floats per control step (:meth:`Recorder.record`), or, from a loop that computes its steps in blocks,
+a block of consecutive rows at once (:meth:`BlockRecorder.record_block`, optional; :func:`record_block`
+falls back to one ``record`` per row). :class:`MemoryRecorder` keeps them as a numpy array; the MCAP recorder
 (:mod:`twin.log`) writes them to a file. Summaries and figures are computed from a
 :class:`Recording`, whichever recorder made it (an MCAP file reads back into one).
 """
@@ -15,7 +17,12 @@ import numpy as np
 
 
 class Recorder(Protocol):
-    """Receives a run as it happens."""
+    """Receives a run as it happens.
+
+    A recorder may also have ``record_block(rows)`` (:class:`BlockRecorder`): a block of consecutive
+    steps in one call, for a loop that computes its steps in blocks. It is optional; a loop hands
+    blocks through :func:`record_block`, which calls ``record`` per row on a recorder without it.
+    """
 
     def begin(self, channels: Sequence[str], meta: dict) -> None:
         """Called once before the first row: the channel names, in row order, and run metadata."""
@@ -28,6 +35,33 @@ class Recorder(Protocol):
 
     def end(self, summary: dict | None = None) -> None:
         """Called once after the last row, also when the run stops on an error or a signal."""
+
+
+class BlockRecorder(Recorder, Protocol):
+    """A :class:`Recorder` that also takes consecutive steps a block at a time."""
+
+    def record_block(self, rows: np.ndarray) -> None:
+        """``k`` consecutive control steps: exactly ``record(rows[0])``, ..., ``record(rows[k - 1])``.
+
+        Parameters
+        ----------
+        rows : ndarray, shape (k, n_channels), float64, C-contiguous
+            Each row in the order of the channels given to ``begin`` (SI units, radians). The
+            recorder copies what it keeps, so the caller may reuse the array. The data and the step
+            indices are those of the ``k`` calls; only a wall-clock time taken on arrival is the
+            block's, not each row's (a recorder that stamps rows with one says which it uses).
+        """
+
+
+def record_block(recorder: Recorder, rows: np.ndarray) -> None:
+    """Hand ``rows`` (shape ``(k, n_channels)``) to ``recorder`` as ``k`` consecutive steps: its
+    :meth:`BlockRecorder.record_block` if it has one, else one ``record(row)`` per row."""
+    block = getattr(recorder, "record_block", None)
+    if block is not None:
+        block(rows)
+        return
+    for row in rows:
+        recorder.record(row)
 
 
 @dataclass
@@ -94,6 +128,32 @@ class MemoryRecorder:
             self._buf = grown
         self._buf[self._n] = row
         self._n += 1
+
+    def record_block(self, rows):
+        """``len(rows)`` consecutive steps, as many :meth:`record` calls: one slice copy.
+
+        Parameters
+        ----------
+        rows : ndarray, shape (k, n_channels)
+            Consecutive rows in channel order; copied (the caller may reuse the array).
+
+        Raises
+        ------
+        ValueError
+            If ``rows`` is not 2-D with one column per channel.
+        """
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != len(self._channels):
+            raise ValueError(f"a block of rows must have shape (k, {len(self._channels)}), got {rows.shape}")
+        k = rows.shape[0]
+        if self._n + k > self._capacity:   # grow by doubling, as record() does, until the block fits
+            while self._n + k > self._capacity:
+                self._capacity *= 2
+            grown = np.empty((self._capacity, self._buf.shape[1]))
+            grown[: self._n] = self._buf[: self._n]
+            self._buf = grown
+        self._buf[self._n: self._n + k] = rows
+        self._n += k
 
     def event(self, t, level, text):
         self._events.append((float(t), str(level), str(text)))

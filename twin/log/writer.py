@@ -1,7 +1,10 @@
 """The MCAP recorder: every control step of a run, to a file Foxglove opens without a plugin.
 
-:class:`McapRecorder` implements :class:`twin.recording.Recorder`. The loop's thread copies each
-row into a buffer (about a microsecond); buffered rows become chunks (:mod:`twin.log.chunks`),
+:class:`McapRecorder` implements :class:`twin.recording.Recorder` and its optional block method
+(:class:`twin.recording.BlockRecorder`). The loop's thread copies each row into a buffer (about a
+microsecond), or a whole block of rows with one slice copy (``record_block``: the same messages,
+sequence numbers and log times; every row of a block has the block's arrival as its publish time);
+buffered rows become chunks (:mod:`twin.log.chunks`),
 compressed with zstd and written, each chunk followed by a flush to the operating system. A chunk is
 closed when the buffer is full or when its oldest row is older than half of ``flush_interval_s``;
 so a process killed with SIGKILL loses at most about ``flush_interval_s`` (0.5 s by default) of
@@ -20,7 +23,7 @@ What the file holds (docs/logs.md has the full list):
 
 - row topics ``/aero/*``: every recorder channel as a ``double`` field, one message per topic per
   step; log time = simulation time ``t`` in ns, publish time = wall-clock ns (Unix epoch, advanced
-  by the monotonic clock), sequence = step index;
+  by the monotonic clock) when the row (or its block) was handed over, sequence = step index;
 - ``/tf`` (``foxglove.FrameTransforms``) each step, ``/aero/scene`` (``foxglove.SceneUpdate``) once,
   ``/log`` (``foxglove.Log``) for events;
 - metadata ``aero-twin`` (the run's metadata, each value JSON-encoded), ``aero-twin.recording``
@@ -115,7 +118,7 @@ class McapRecorder:
         self._n = 0                # rows in the current buffer
         self._buf = None
         self._pub = None
-        self._buf_since = 0.0      # monotonic time of the first row in the current buffer
+        self._buf_since = 0.0      # time.perf_counter() (s) when the current buffer's first row arrived
         self._full: list = []      # batches waiting for the writer
         self._events: list = []
         self._scene: bytes | None = None
@@ -173,14 +176,15 @@ class McapRecorder:
             self._raise_writer_error()
         with self._lock:
             i = self._n
+            now = time.perf_counter_ns()
             if i == 0:
-                self._buf_since = time.monotonic()
+                self._buf_since = now * 1e-9
             self._buf[i] = row
-            self._pub[i] = self._epoch_ns + time.perf_counter_ns()
+            self._pub[i] = self._epoch_ns + now
             self._n = i + 1
             self._steps += 1
             full = self._n == self._cap
-            if not (full or (self._in_loop and time.monotonic() - self._buf_since >= self._interval / 2)):
+            if not (full or (self._in_loop and now * 1e-9 - self._buf_since >= self._interval / 2)):
                 return
             self._hand_off()
             if not self._in_loop:
@@ -190,6 +194,65 @@ class McapRecorder:
             self._drain()
         except OSError as exc:
             raise UserError(f"cannot write the log {self.path}: {exc.strerror or exc}") from exc
+
+    def record_block(self, rows) -> None:
+        """Buffer ``len(rows)`` consecutive steps: the same messages as one :meth:`record` per row.
+
+        Every row gets the messages, sequence numbers (step indices) and log times (its ``t``) that
+        ``record(row)`` would give it, and chunks close by the same rules: at ``chunk_steps`` rows
+        (a block that would overfill the buffer is split there, the rest starting the next chunk) and,
+        checked once per call, when the buffer's oldest row is older than half the flush interval.
+
+        **Publish time.** The rows of a block were computed before the call and reach the recorder
+        together, so there is no per-row wall-clock time to take: every row of the block gets the
+        block's arrival time (the wall clock, Unix epoch ns, when this method is called). That is
+        the definition ``record`` uses (when the loop handed the row over), applied to a block;
+        rows are not given invented, interpolated times.
+
+        Parameters
+        ----------
+        rows : ndarray, shape (k, n_channels), float64
+            Consecutive rows in the order of the channels given to :meth:`begin` (SI units, radians);
+            copied, so the caller may reuse the array.
+
+        Raises
+        ------
+        ValueError
+            If ``rows`` is not 2-D with one column per channel.
+        UserError
+            If the file cannot be written.
+        """
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != len(self._channels):
+            raise ValueError(f"a block of rows must have shape (k, {len(self._channels)}), got {rows.shape}")
+        if self._error is not None:
+            self._raise_writer_error()
+        k = rows.shape[0]
+        now = time.perf_counter_ns()
+        pub = self._epoch_ns + now
+        now_s = now * 1e-9
+        done = 0
+        while done < k:
+            with self._lock:
+                i = self._n
+                if i == 0:
+                    self._buf_since = now_s
+                take = min(k - done, self._cap - i)
+                self._buf[i: i + take] = rows[done: done + take]
+                self._pub[i: i + take] = pub
+                self._n = i + take
+                self._steps += take
+                done += take
+                if not (self._n == self._cap or (self._in_loop and now_s - self._buf_since >= self._interval / 2)):
+                    continue
+                self._hand_off()
+                if not self._in_loop:
+                    self._lock.notify()
+                    continue
+            try:
+                self._drain()
+            except OSError as exc:
+                raise UserError(f"cannot write the log {self.path}: {exc.strerror or exc}") from exc
 
     def event(self, t: float, level: str, text: str) -> None:
         """A log line, published on ``/log`` with the next chunk."""
@@ -260,7 +323,7 @@ class McapRecorder:
             while True:
                 with self._lock:
                     self._lock.wait_for(lambda: self._stopping, timeout=self._interval / 4)
-                    stalled = (self._n or self._events) and time.monotonic() - self._buf_since >= 0.6 * self._interval
+                    stalled = (self._n or self._events) and time.perf_counter() - self._buf_since >= 0.6 * self._interval
                     if stalled or self._stopping:
                         self._hand_off()
                     stop = self._stopping
@@ -279,7 +342,7 @@ class McapRecorder:
                 with self._lock:
                     self._lock.wait_for(lambda: self._full or self._stopping, timeout=half)
                     if not self._full and (self._n or self._events) and \
-                            time.monotonic() - self._buf_since >= half:
+                            time.perf_counter() - self._buf_since >= half:
                         self._hand_off()
                     batches, self._full = self._full, []
                     stop = self._stopping
