@@ -93,7 +93,7 @@ def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief) -> 
 def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco", *,
                  params: str | None = None, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
-                 recorders=(), progress=None, make_recorders=None) -> RunResult:
+                 recorders=(), progress=None, make_recorders=None, engine: str = "auto") -> RunResult:
     """Run one controller on one plant through a scenario.
 
     Parameters
@@ -116,6 +116,8 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
         with the MJCF attached); called after the parameters are resolved.
     progress : callable, optional
         ``progress(fraction)``.
+    engine : {'auto', 'compiled', 'python'}
+        Who runs the steps (:func:`twin.loop.run_loop`).
     """
     true_params = paramsets.load(params or sc.params)
     belief = paramsets.load(controller_params or sc.controller_params)
@@ -128,7 +130,8 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
     extra = list(recorders) + (list(make_recorders(true_params)) if make_recorders else [])
     try:
         result = run_loop(plant, controller, sc.reference, duration or sc.duration_s,
-                          initial_state=sc.initial_state, recorders=extra, meta=meta, progress=progress)
+                          initial_state=sc.initial_state, recorders=extra, meta=meta, progress=progress,
+                          engine=engine)
     finally:
         plant.close()
     return RunResult(result.recording, result.summary)

@@ -65,7 +65,7 @@ class LoopResult:
 
 def run_loop(plant, controller, reference, duration: float, *, initial_state=None,
              recorders: Sequence = (), meta: dict | None = None,
-             progress: Callable[[float], None] | None = None) -> LoopResult:
+             progress: Callable[[float], None] | None = None, engine: str = "auto") -> LoopResult:
     """Run ``controller`` on ``plant`` following ``reference`` for ``duration`` seconds.
 
     Parameters
@@ -86,6 +86,13 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
         Run metadata handed to every recorder.
     progress : callable, optional
         Called with the fraction done, about a hundred times a run.
+    engine : {'auto', 'compiled', 'python'}
+        Who runs the steps. ``python``: this function, one step at a time. ``compiled``: the
+        compiled loop (:mod:`twin.kernel`), which reproduces the Python steps bit for bit for the
+        simulated plants, shipped controllers and scenario references (:func:`twin.kernel.why_not`)
+        and is refused with a :class:`~twin.errors.UserError` saying why for anything else.
+        ``auto`` (default): compiled where it can, else Python. The recording's metadata says
+        which ran (``loop_engine``).
 
     Returns
     -------
@@ -108,45 +115,17 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     controller.reset()
     m = plant.reset(initial_state)
     names = channels(controller)
+    compiled = _compiled_loop(engine, plant, controller, reference, m, len(names))
+    meta["loop_engine"] = "compiled" if compiled is not None else "python"
     for r in all_rec:
         r.begin(names, meta)
-    row = np.empty(len(names))
-    nan4 = [math.nan] * 4
-    nan2 = [math.nan] * 2
-    v_max = plant.v_max
-    every = max(1, n // 100)
     completed = False
     start = time.perf_counter()
     try:
-        for k in range(n):
-            t = k * dt
-            ref = reference.at(t)
-            v_cmd = np.asarray(controller.update(t, m, ref), dtype=float)
-            internals = controller.internals()
-            m_next = plant.step(v_cmd)
-            # The row is assembled as one list of floats and written in one assignment: a dozen
-            # slice assignments of 2-vectors cost twice as much. Same values, same order.
-            r0, r1, r2 = (np.asarray(a, dtype=float).tolist() for a in ref)
-            if m.state is not None:
-                state = m.state.tolist()
-                err = (r0[0] - state[0], r0[1] - state[1])
-            else:
-                state = nan4
-                ang = m.angles.tolist()
-                err = (r0[0] - ang[0], r0[1] - ang[1])
-            vc = v_cmd.tolist()
-            if m_next.volts is not None:
-                applied = m_next.volts.tolist()
-            else:
-                applied = [min(max(v, -v_max), v_max) for v in vc]
-            dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
-            row[:] = [t, *state, *m.angles.tolist(), *m.rates.tolist(), *r0, *r1, *r2, *err, *vc, *applied, *dist,
-                      *internals.values()]
-            for r in all_rec:
-                r.record(row)
-            m = m_next
-            if progress is not None and k % every == 0:
-                progress(k / n)
+        if compiled is not None:
+            _run_compiled(compiled, n, all_rec, progress)
+        else:
+            _run_python(plant, controller, reference, m, n, len(names), all_rec, progress)
         completed = True
     finally:
         wall = time.perf_counter() - start
@@ -159,3 +138,92 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     if progress is not None:
         progress(1.0)
     return LoopResult(recording, wall, completed, summary)
+
+
+def _compiled_loop(engine: str, plant, controller, reference, measurement, n_columns: int):
+    """The compiled loop for this run, or None for the Python one (``engine`` as in :func:`run_loop`)."""
+    from twin.errors import UserError
+    from twin.kernel import ENGINES, CompiledLoop, KernelUnavailable, why_not
+    if engine not in ENGINES:
+        raise UserError(f"loop engine must be one of {', '.join(ENGINES)}, got {engine!r}.")
+    if engine == "python":
+        return None
+    reason = why_not(plant, controller, reference)
+    if reason is None:
+        try:
+            return CompiledLoop(plant, controller, reference, measurement, n_columns)
+        except KernelUnavailable as exc:
+            reason = str(exc)
+    if engine == "compiled":
+        raise UserError(f"the compiled loop cannot run this: {reason}; use the Python loop (engine 'python').")
+    return None
+
+
+def _run_compiled(compiled, n: int, recorders, progress) -> None:
+    """Run ``n`` steps in compiled blocks, handing each block to every recorder, then sync the objects."""
+    from twin.kernel.loop import block_steps
+    size = block_steps(n)
+    rows = np.empty((size, compiled.n_columns))
+    last = None
+    k = 0
+    try:
+        while k < n:
+            block = rows[: min(size, n - k)]
+            done = compiled.run(block)
+            if done:
+                written = block[:done]
+                for r in recorders:
+                    record_block = getattr(r, "record_block", None)
+                    if record_block is not None:
+                        record_block(written)
+                    else:
+                        for row in written:
+                            r.record(row)
+                last = written[-1].copy()
+                k += done
+            error = compiled.failure()
+            if error is not None:
+                raise error
+            if progress is not None:
+                progress(k / n)
+    finally:
+        compiled.sync(last)
+
+
+def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorders, progress) -> None:
+    """Run ``n`` steps one at a time in Python from the measurement ``m`` (the reference path)."""
+    dt = plant.control_period
+    row = np.empty(n_columns)
+    nan4 = [math.nan] * 4
+    nan2 = [math.nan] * 2
+    v_max = plant.v_max
+    every = max(1, n // 100)
+    for k in range(n):
+        t = k * dt
+        ref = reference.at(t)
+        v_cmd = np.asarray(controller.update(t, m, ref), dtype=float)
+        internals = controller.internals()
+        m_next = plant.step(v_cmd)
+        # The row is assembled as one list of floats and written in one assignment: a dozen
+        # slice assignments of 2-vectors cost twice as much. Same values, same order.
+        r0, r1, r2 = (np.asarray(a, dtype=float).tolist() for a in ref)
+        if m.state is not None:
+            state = m.state.tolist()
+            err = (r0[0] - state[0], r0[1] - state[1])
+        else:
+            state = nan4
+            ang = m.angles.tolist()
+            err = (r0[0] - ang[0], r0[1] - ang[1])
+        vc = v_cmd.tolist()
+        if m_next.volts is not None:
+            applied = m_next.volts.tolist()
+        else:
+            applied = [min(max(v, -v_max), v_max) for v in vc]
+        dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
+        row[:] = [t, *state, *m.angles.tolist(), *m.rates.tolist(), *r0, *r1, *r2, *err, *vc, *applied, *dist,
+                  *internals.values()]
+        for r in recorders:
+            r.record(row)
+        m = m_next
+        if progress is not None and k % every == 0:
+            progress(k / n)

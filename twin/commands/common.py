@@ -35,6 +35,14 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                    help="encoder quantization (2048/4096 counts per rev) and rates from differentiated encoder angles")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--no-log", action="store_true", help="do not write the MCAP log of the run")
+    add_engine_option(p)
+
+
+def add_engine_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", default="auto", choices=("auto", "compiled", "python"),
+                   help="who runs the loop's steps: the compiled loop (C against MuJoCo's C API; the same numbers "
+                        "bit for bit, several times faster), the Python loop, or auto: compiled where it can run "
+                        "the plant, controller and reference, else Python (default: %(default)s)")
 
 
 def command_line() -> str:

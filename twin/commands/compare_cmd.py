@@ -49,7 +49,7 @@ def main(args) -> int:
             results[name] = run_scenario(
                 sc, name, args.plant, params=args.params, controller_params=args.controller_params,
                 duration=args.duration, seed=args.seed, realistic=True if args.realistic_sensors else None,
-                progress=lambda f, i=i, name=name: bar.update(i + f, name),
+                progress=lambda f, i=i, name=name: bar.update(i + f, name), engine=args.engine,
                 make_recorders=None if args.no_log else mcap_log(out / f"{name}.mcap", command_line()))
     finally:
         bar.close()

@@ -8,6 +8,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from twin import scenarios
+from twin.commands.common import add_engine_option
 from twin.errors import UserError
 from twin.experiment import CONTROLLERS, margins_dict, mcap_log, out_dir, run_scenario
 from twin.progress import Progress
@@ -38,13 +39,14 @@ def register(sub) -> None:
     p.add_argument("--video", action="store_true",
                    help="also replay each case's learning-controller run as DIR/<case>/learning.mp4 (offscreen H.264)")
     p.add_argument("--no-log", action="store_true", help="do not write DIR/<case>/<controller>.mcap logs")
+    add_engine_option(p)
     p.set_defaults(func=main)
 
 
-def _one(case: str, controller: str, plant: str, duration, log_dir):
+def _one(case: str, controller: str, plant: str, duration, log_dir, engine: str = "auto"):
     sc = scenarios.load(case)
     logger = None if log_dir is None else mcap_log(out_dir(log_dir) / f"{controller}.mcap", f"aero-twin reproduce ({case})")
-    return case, controller, run_scenario(sc, controller, plant, duration=duration, make_recorders=logger)
+    return case, controller, run_scenario(sc, controller, plant, duration=duration, make_recorders=logger, engine=engine)
 
 
 def main(args) -> int:
@@ -63,11 +65,12 @@ def main(args) -> int:
     try:
         if args.jobs == 1:
             for i, (c, k) in enumerate(jobs):
-                results[c][k] = _one(c, k, args.plant, args.duration, None if args.no_log else out / c)[2]
+                results[c][k] = _one(c, k, args.plant, args.duration, None if args.no_log else out / c, args.engine)[2]
                 bar.update(i + 1, f"{c} {k}")
         else:
             with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                futures = [pool.submit(_one, c, k, args.plant, args.duration, None if args.no_log else out / c)
+                futures = [pool.submit(_one, c, k, args.plant, args.duration, None if args.no_log else out / c,
+                                       args.engine)
                            for c, k in jobs]
                 for i, fut in enumerate(as_completed(futures)):
                     c, k, res = fut.result()

@@ -1,0 +1,28 @@
+"""``python -m twin.kernel build [--force]``: compile the closed-loop kernel now and print where it is.
+
+Exit status 0 when built (or already cached), 1 when it cannot be built here (the reason on
+stderr; runs then use the Python loop).
+"""
+
+import argparse
+import sys
+
+from twin.kernel.build import KernelUnavailable, build
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m twin.kernel", description=__doc__.splitlines()[0])
+    ap.add_argument("action", choices=["build"], help="build: compile (or find cached) the kernel")
+    ap.add_argument("--force", action="store_true", help="rebuild even if a cached library exists")
+    args = ap.parse_args(argv)
+    try:
+        path = build(force=args.force)
+    except KernelUnavailable as exc:
+        print(f"aero-twin: the compiled loop is not available: {exc} Runs use the Python loop.", file=sys.stderr)
+        return 1
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
