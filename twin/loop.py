@@ -20,7 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from twin.recording import MemoryRecorder, Recording
+from twin.recording import MemoryRecorder, Recording, record_block
 from twin.summary import summarize
 
 #: Channels every run records, in row order, before the controller's internals (``ctrl.*``).
@@ -173,12 +173,7 @@ def _run_compiled(compiled, n: int, recorders, progress) -> None:
             if done:
                 written = block[:done]
                 for r in recorders:
-                    record_block = getattr(r, "record_block", None)
-                    if record_block is not None:
-                        record_block(written)
-                    else:
-                        for row in written:
-                            r.record(row)
+                    record_block(r, written)
                 last = written[-1].copy()
                 k += done
             error = compiled.failure()
