@@ -5,6 +5,7 @@ a block; the crash bounds with blocks."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -268,3 +269,65 @@ def test_a_sigkilled_block_run_keeps_all_but_its_last_second(tmp_path, mode):
     assert n > 0 and n % 20 == 0
     assert np.array_equal(rec["t"], np.arange(n) * 1e-3)   # every step from the first, none missing
     assert rec["wall"][-1] >= killed_at - 1.0
+
+
+# --- the encoding: /tf inside the step records, wide and interleaved topics ------------------------
+
+def test_tf_in_the_file_is_the_reference_block_encoding(row_file):
+    from twin.log import wellknown
+
+    path, rows = row_file
+    col = {n: i for i, n in enumerate(CHANNELS)}
+    theta = np.where(np.isfinite(rows[:, col["theta"]]), rows[:, col["theta"]], rows[:, col["meas_theta"]])
+    psi = np.where(np.isfinite(rows[:, col["psi"]]), rows[:, col["psi"]], rows[:, col["meas_psi"]])
+    log_ns = np.rint(rows[:, 0] * 1e9).astype(np.uint64)
+    expected = wellknown.frame_transforms_block(log_ns, theta, psi)
+    with open(path, "rb") as f:
+        tf = {m.sequence: bytes(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/tf"])}
+    assert sorted(tf) == list(range(len(rows)))
+    assert all(tf[s] == expected[s].tobytes() for s in range(len(rows)))
+
+
+def test_fixed_width_varints_are_the_byte_by_byte_definition():
+    from twin.log import wellknown
+
+    v = np.array([0, 1, 127, 128, 16383, 16384, 999_999_999, 2**28 - 1, 2**28, 2**35 - 1,
+                  (2**64 - 1) // 10**9], dtype=np.uint64)
+    low, high = wellknown._varint_parts(v)
+    laid = np.concatenate([low.astype("<u4").view(np.uint8).reshape(-1, 4), high[:, None]], axis=1)
+    assert np.array_equal(laid, wellknown._fixed_varints(v))
+
+
+def test_a_wide_topic_with_interleaved_columns_decodes_with_the_protobuf_runtime(tmp_path):
+    # 20 controller internals (fields 16+ take two-byte tags) interleaved with other topics' channels
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    names = ["t", "theta", "psi"]
+    for i in range(20):
+        names += [f"ctrl.x{i}", f"v_{i}"] if i % 3 == 0 else [f"ctrl.x{i}"]
+    rng = np.random.default_rng(3)
+    rows = rng.standard_normal((1500, len(names)))
+    rows[:, 0] = np.arange(1500) * 1e-3
+    path = tmp_path / "wide.mcap"
+    rec = McapRecorder(path, chunk_steps=600, writes_in_loop=True)
+    rec.begin(names, {})
+    for block in blocks(rows, [1, 598, 2, 3, 700]):
+        rec.record_block(block)
+    rec.end()
+    assert np.array_equal(bits(read_recording(path).data), bits(rows))
+    classes, checked = {}, 0
+    with open(path, "rb") as f:
+        for schema, channel, m in make_reader(f).iter_messages(topics=["/aero/controller", "/aero/voltage"]):
+            if channel.topic not in classes:   # the message class from the file's own schema
+                pool = descriptor_pool.DescriptorPool()
+                for fdp in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                    pool.Add(fdp)
+                cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+                cols = [names.index(n) for n in json.loads(channel.metadata["aero_twin.channels"])]
+                classes[channel.topic] = cls, sorted(cls.DESCRIPTOR.fields, key=lambda fd: fd.number), cols
+            cls, fields, cols = classes[channel.topic]
+            msg = cls.FromString(m.data)
+            assert len(fields) == len(cols) and (channel.topic != "/aero/controller" or len(fields) == 20)
+            assert np.array_equal(bits([getattr(msg, fd.name) for fd in fields]), bits(rows[m.sequence, cols]))
+            checked += 1
+    assert checked == 2 * len(rows)

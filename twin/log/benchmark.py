@@ -77,8 +77,15 @@ def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int =
             "us_per_step": (b - a) / steps * 1e6, "file_bytes": size}
 
 
-def _time_recorder(make, channels, meta, rows, block: int | None) -> float:
-    """Wall time of one recorder from ``begin`` to ``end`` over ``rows``, s (per row, or in blocks)."""
+def _time_recorder(make, channels, meta, rows, block: int | None, path: Path | None = None) -> float:
+    """Wall time of one recorder from ``begin`` to ``end`` over ``rows``, s (per row, or in blocks).
+
+    ``path``, the recorder's file, is deleted before the clock starts: each repetition writes a new
+    file, as a run into a fresh directory does (replacing a 22-MB log instead adds the kernel's
+    ~10 ms of freeing the old file's pages to ``begin``).
+    """
+    if path is not None:
+        path.unlink(missing_ok=True)
     rec = make()
     start = time.perf_counter()
     rec.begin(channels, meta)
@@ -130,7 +137,7 @@ def measure_recorders(plant_kind: str = "mujoco", duration: float = 60.0, block:
                   "mcap-writer-thread": lambda: McapRecorder(path, writes_in_loop=False)}
         for name, make in makers.items():
             for mode, size in (("row", None), ("block", block)):
-                best = min(_time_recorder(make, channels, meta, rows, size) for _ in range(repeats))
+                best = min(_time_recorder(make, channels, meta, rows, size, path) for _ in range(repeats))
                 out[f"{name}/{mode}"] = best / len(rows) * 1e6
                 if name == "mcap" and mode == "block":
                     out["file_bytes"] = path.stat().st_size

@@ -1,17 +1,22 @@
 """Laying out a batch of recorder rows as MCAP Message records, a whole batch at a time.
 
-Each step becomes one Message record per row topic (:mod:`twin.log.schemas`), and every step's
-records have the same size, so a batch of ``n`` steps is an ``n``-element numpy structured array
-whose fields are the records' header fields (opcode, length, channel id, sequence, log and publish
-time) and the protobuf tags and doubles of the payload. Filling it takes one numpy assignment per
-field for the whole batch, which is what makes full-rate logging cost about a microsecond per step
-for the rows (see docs/logs.md for measurements).
+Each step becomes one Message record per row topic (:mod:`twin.log.schemas`) and one ``/tf``
+message (a payload of fixed layout, :data:`twin.log.wellknown.FRAME_TRANSFORMS_PAYLOAD`), and every
+step's records have the same size, so a batch of ``n`` steps is an ``n``-element numpy structured
+array whose fields are what changes per step: the records' sequence numbers, log and publish times,
+the doubles of the row topics and the slots of ``/tf``. The bytes that never change (opcodes,
+lengths, channel ids, protobuf tags, the ``/tf`` template) are written once into a buffer that is
+kept from batch to batch. Filling a batch takes one numpy assignment per header field and one per
+topic for its doubles (they are evenly spaced), and the chunk is compressed straight from that
+buffer, without copies (see docs/logs.md for measurements).
 
 Record layout (MCAP Message, opcode 0x05)::
 
     opcode u8 | record length u64 | channel_id u16 | sequence u32 | log_time u64 | publish_time u64 | payload
 
-all little-endian; the payload is ``(tag, float64) * fields`` (see :mod:`twin.log.schemas`).
+all little-endian; a row topic's payload is ``(tag, float64) * fields`` (see :mod:`twin.log.schemas`).
+A step's records are in topic order, ``/tf`` last; the messages of a chunk are thus in log-time
+order.
 """
 
 from __future__ import annotations
@@ -33,30 +38,6 @@ def message_record(channel_id: int, sequence: int, log_time: int, publish_time: 
                        sequence & 0xFFFFFFFF, log_time, publish_time) + payload
 
 
-#: The header fields of a Message record, as a numpy record (for :func:`message_records`).
-_HEADER_DTYPE = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"),
-                          ("pub", "<u8")])
-
-
-def message_records(channel_id: int, first_sequence: int, log_ns: np.ndarray, publish_ns: np.ndarray,
-                    payloads: np.ndarray) -> tuple[bytes, int]:
-    """Message records of one channel for a batch of equal-size payloads, one per step, in order.
-
-    ``payloads`` is ``(n, size)`` uint8; returns the records' bytes and one record's size. The same
-    bytes :func:`message_record` gives step by step, laid out at once.
-    """
-    n, size = payloads.shape
-    head = np.empty(n, dtype=_HEADER_DTYPE)
-    head["op"] = Opcode.MESSAGE
-    head["len"] = MESSAGE_HEADER - 9 + size
-    head["ch"] = channel_id
-    head["seq"] = (np.arange(first_sequence, first_sequence + n, dtype=np.uint64) & 0xFFFFFFFF).astype(np.uint32)
-    head["log"] = log_ns
-    head["pub"] = publish_ns
-    records = np.concatenate([head.view(np.uint8).reshape(n, MESSAGE_HEADER), payloads], axis=1)
-    return records.tobytes(), MESSAGE_HEADER + size
-
-
 def log_times_ns(t: np.ndarray) -> np.ndarray:
     """Simulation times (s) as MCAP log times (ns, uint64); NaN or negative times become 0."""
     t = np.nan_to_num(np.asarray(t, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
@@ -64,57 +45,106 @@ def log_times_ns(t: np.ndarray) -> np.ndarray:
 
 
 class StepLayout:
-    """The fixed record layout of one step's row-topic messages.
+    """The fixed record layout of one step's messages, and the buffer a batch is laid out in.
+
+    A step is one Message record per row topic, then one per *fixed-payload* topic (``/tf``: a
+    payload of :class:`twin.log.wellknown.FixedPayload` layout), back to back; every step has the
+    same size (:attr:`step_size`), so a batch is a numpy structured array of steps.
+
+    The buffer is kept from batch to batch and its bytes that never change (opcodes, lengths,
+    channel ids, protobuf tags, the fixed payloads' templates) are written once, at construction:
+    :meth:`encode` writes only what changes per step (sequence, log and publish times, the values),
+    with one numpy assignment per field (per topic for the doubles) for the whole batch, and hands
+    back a view of the buffer instead of a copy (the old encoding copied a chunk's records three
+    times on their way to the compressor; docs/logs.md has the measurements).
 
     Parameters
     ----------
     topics : list of RowTopic
     channel_ids : list of int
         The MCAP channel id of each topic.
+    fixed : list of (int, FixedPayload), optional
+        Per-step messages of fixed layout: their channel id and payload layout.
+    capacity : int, optional
+        Most steps a batch may have (the recorder's chunk cap); a bigger batch grows the buffer.
     """
 
-    def __init__(self, topics: list[RowTopic], channel_ids: list[int]):
+    def __init__(self, topics: list[RowTopic], channel_ids: list[int], fixed=(), capacity: int = 1024):
         names, formats, offsets = [], [], []
-        self._constants: list[tuple[str, int]] = []
-        self._values: list[tuple[str, int]] = []  # (field, row column)
-        self.topic_offsets: list[int] = []
-        self.channel_ids = list(channel_ids)
-        pos = 0
+        # The doubles of a topic are evenly spaced (tag + 8 bytes: 9 bytes for fields 1-15, 10 after),
+        # so each such run of fields is one 2-D strided view, filled by one assignment from its
+        # columns of the rows: (byte offset of the first double, spacing, row columns).
+        self._runs: list[tuple[int, int, object]] = []
+        self._times: list[str] = []                # the seq/log/pub fields' suffix per message
+        self._fixed_slots: list[list[tuple[str, str]]] = []   # per fixed topic: (field, slot name)
+        self.topic_offsets: list[int] = []         # of each message of a step, row topics then fixed
+        self.channel_ids = list(channel_ids) + [cid for cid, _ in fixed]
+        template = bytearray()
 
-        def add(name, fmt, size, constant=None, column=None):
-            nonlocal pos
+        def add(name, fmt, at):
             names.append(name)
             formats.append(fmt)
-            offsets.append(pos)
-            pos += size
-            if constant is not None:
-                self._constants.append((name, constant))
-            if column is not None:
-                self._values.append((name, column))
+            offsets.append(at)
+
+        def header(j, cid, payload_size):
+            pos = len(template)
+            self.topic_offsets.append(pos)
+            template.extend(struct.pack("<BQH", Opcode.MESSAGE, MESSAGE_HEADER - 9 + payload_size, cid))
+            add(f"seq{j}", "<u4", pos + 11)
+            add(f"log{j}", "<u8", pos + 15)
+            add(f"pub{j}", "<u8", pos + 23)
+            template.extend(bytes(MESSAGE_HEADER - 11))
+            self._times.append(str(j))
 
         for j, (topic, cid) in enumerate(zip(topics, channel_ids)):
-            payload = sum(len(tag_bytes(i + 1)) + 8 for i in range(len(topic.fields)))
-            self.topic_offsets.append(pos)
-            add(f"op{j}", "u1", 1, constant=Opcode.MESSAGE)
-            add(f"len{j}", "<u8", 8, constant=MESSAGE_HEADER - 9 + payload)
-            add(f"ch{j}", "<u2", 2, constant=cid)
-            add(f"seq{j}", "<u4", 4)
-            add(f"log{j}", "<u8", 8)
-            add(f"pub{j}", "<u8", 8)
-            for i, column in enumerate(topic.columns):
-                tag = tag_bytes(i + 1)
-                add(f"tag{j}_{i}", "u1" if len(tag) == 1 else "<u2", len(tag),
-                    constant=int.from_bytes(tag, "little"))
-                add(f"val{j}_{i}", "<f8", 8, column=column)
-        self.step_size = pos
-        self.dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": pos})
-        self._template = np.zeros(1, dtype=self.dtype)
-        for name, value in self._constants:
-            self._template[name] = value
-        self._n_topics = len(topics)
+            tags = [tag_bytes(i + 1) for i in range(len(topic.fields))]
+            header(j, cid, sum(len(t) + 8 for t in tags))
+            run: list = []
+            for i, (column, tag) in enumerate(zip(topic.columns, tags)):
+                if i and len(tag) != len(tags[i - 1]):
+                    self._add_run(run)
+                    run = []
+                template.extend(tag)
+                run.append((len(template), len(tag) + 8, column))
+                template.extend(bytes(8))
+            self._add_run(run)
+        for k, (cid, payload) in enumerate(fixed):
+            j = len(topics) + k
+            header(j, cid, payload.size)
+            base = len(template)
+            template.extend(payload.template)
+            slots = []
+            for name, fmt, where in payload.slots:
+                for m, at in enumerate(where):
+                    add(f"fx{j}_{name}_{m}", fmt, base + at)
+                    slots.append((f"fx{j}_{name}_{m}", name))
+            self._fixed_slots.append(slots)
+        self.step_size = len(template)
+        self.dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": self.step_size})
+        self._template = np.frombuffer(bytes(template), dtype=np.uint8)
+        self._capacity = 0
+        self._grow(max(1, int(capacity)))
 
-    def encode(self, rows: np.ndarray, first_sequence: int, log_ns: np.ndarray,
-               publish_ns: np.ndarray) -> bytes:
+    def _add_run(self, run: list) -> None:
+        """Record a run of evenly spaced doubles ``[(offset, spacing, column), ...]``."""
+        if not run:
+            return
+        columns = [c for _, _, c in run]
+        first = columns[0]
+        contiguous = columns == list(range(first, first + len(columns)))
+        self._runs.append((run[0][0], run[0][1], slice(first, first + len(columns)) if contiguous else columns))
+
+    def _grow(self, capacity: int) -> None:
+        raw = np.tile(self._template, capacity)
+        self._raw = raw
+        self._block = raw.view(self.dtype)
+        self._run_views = [(np.ndarray((capacity, _width(cols)), dtype="<f8", buffer=raw, offset=at,
+                                       strides=(self.step_size, spacing)), cols)
+                           for at, spacing, cols in self._runs]
+        self._capacity = capacity
+
+    def encode(self, rows: np.ndarray, first_sequence: int, log_ns: np.ndarray, publish_ns: np.ndarray,
+               fixed_values=()) -> memoryview:
         """The records of ``len(rows)`` steps, step after step.
 
         Parameters
@@ -123,19 +153,38 @@ class StepLayout:
         first_sequence : int
             Step index of ``rows[0]`` (the messages' sequence numbers).
         log_ns, publish_ns : ndarray of uint64, shape (n,)
+        fixed_values : sequence of dict
+            Per fixed-payload topic (in the order given to the constructor): slot name -> values,
+            shape (n,).
+
+        Returns
+        -------
+        memoryview
+            ``n * step_size`` bytes. A view of the layout's own buffer: valid until the next call
+            (compress or copy it before encoding the next batch).
         """
         n = len(rows)
-        block = np.repeat(self._template, n)
-        seq = (np.arange(first_sequence, first_sequence + n, dtype=np.uint64) & 0xFFFFFFFF).astype(np.uint32)
-        for j in range(self._n_topics):
+        if n > self._capacity:
+            self._grow(max(n, 2 * self._capacity))
+        block = self._block[:n]
+        seq = np.arange(first_sequence, first_sequence + n, dtype=np.uint64).astype(np.uint32)  # wraps at 2**32
+        for j in self._times:
             block[f"seq{j}"] = seq
             block[f"log{j}"] = log_ns
             block[f"pub{j}"] = publish_ns
-        for name, column in self._values:
-            block[name] = rows[:, column]
-        return block.tobytes()
+        for view, columns in self._run_views:
+            view[:n] = rows[:, columns]
+        for slots, values in zip(self._fixed_slots, fixed_values):
+            for name, slot in slots:
+                block[name] = values[slot]
+        return memoryview(self._raw)[: n * self.step_size]
 
     def index(self, base: int, n: int, log_ns: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Message-index entries of a batch encoded at offset ``base`` of a chunk: ``channel -> (times, offsets)``."""
         starts = base + np.arange(n, dtype=np.uint64) * np.uint64(self.step_size)
         return {cid: (log_ns, starts + np.uint64(off)) for cid, off in zip(self.channel_ids, self.topic_offsets)}
+
+
+def _width(columns) -> int:
+    """How many columns a run takes (a slice or a list of column indices)."""
+    return columns.stop - columns.start if isinstance(columns, slice) else len(columns)

@@ -3,12 +3,18 @@
 The ``mcap`` package's :class:`mcap.writer.Writer` builds a chunk one message at a time, about 3 µs
 a message in Python (measured: 3.1 µs/message on this project's 2-core machine), which at seven
 topics a step would cost more than the whole budget of a logged step. This writer takes a chunk's
-records already laid out (:mod:`twin.log.chunks` builds a thousand steps' records with a few numpy
+records already laid out (:mod:`twin.log.chunks` builds a chunk of steps' records with a few numpy
 operations) and does the rest of the file the way the MCAP specification lays it out: magic, header,
 schemas and channels in the data section, chunks each followed by their message indexes, metadata and
 attachments, then a summary section (schemas, channels, statistics, chunk, attachment and metadata
-indexes, summary offsets) and the footer. Every record except the message index is serialized by the
-``mcap`` package's own record classes.
+indexes, summary offsets) and the footer. Every record except the message index and the chunk's
+header is serialized by the ``mcap`` package's own record classes (those two are laid out here, the
+chunk's header field by field as ``mcap.records.Chunk.write`` does, so that the compressed data is
+written once instead of copied twice).
+
+A chunk is compressed with zstd at the settings of :data:`ZSTD_LEVEL` (chosen on measurements of a
+real run's chunks) and checksummed with CRC-32 (``fastcrc``'s, the same checksum as ``zlib.crc32``
+at about ten times its speed, when it is installed, as pymavlink installs it).
 
 Each :meth:`McapFile.write_chunk` ends with a flush of the file object, so a complete chunk is in the
 operating system's hands (safe from a SIGKILL of this process, not from a power cut) the moment the
@@ -25,13 +31,26 @@ import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
+from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, DataEnd, Footer, Header,
                           Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 
-#: zstd level of the chunks: level 3 is zstd's default; it compresses this data about 3x at a few
-#: hundred MB/s (see docs/logs.md for the measured figures).
-ZSTD_LEVEL = 3
+try:  # about 10x faster than zlib's crc32, the same checksum (fastcrc comes with pymavlink)
+    from fastcrc.crc32 import iso_hdlc as crc32
+except ImportError:  # pragma: no cover
+    from zlib import crc32
+
+_ZSTD = b"zstd"
+
+#: zstd settings of the chunks: level 1 with a minimum match of 4 bytes (level 1's own is 7) and a
+#: hash table of 2**13 entries (its own: 2**14). Chosen by measurement on a Case I run's chunks of
+#: 2048 steps (docs/logs.md): about 1.2 us a step against 2.0 us for zstd's default level 3, with
+#: slightly smaller chunks than level 3 gives (251 against 254 bytes a step; plain level 1: 262).
+#: Why the short match pays on these records was not analysed; only measured. Any zstd decoder
+#: reads the chunks (the settings change how the compressor searches, not the format).
+ZSTD_LEVEL = 1
+ZSTD_MIN_MATCH = 4
+ZSTD_HASH_LOG = 13
 
 
 def message_index_record(channel_id: int, log_times: np.ndarray, offsets: np.ndarray) -> bytes:
@@ -76,7 +95,8 @@ class McapFile:
         self._message_count = 0
         self._start_time: int | None = None
         self._end_time = 0
-        self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._compressor = zstandard.ZstdCompressor(compression_params=zstandard.ZstdCompressionParameters.from_level(
+            ZSTD_LEVEL, min_match=ZSTD_MIN_MATCH, hash_log=ZSTD_HASH_LOG))
 
     # -- records in the data section -------------------------------------------------------------
     def _write_records(self, *records) -> int:
@@ -134,13 +154,14 @@ class McapFile:
         """Hand everything written so far to the operating system."""
         self._stream.flush()
 
-    def write_chunk(self, records: bytes, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+    def write_chunk(self, records, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
         """Compress and write one chunk, its message indexes, and flush.
 
         Parameters
         ----------
-        records : bytes
-            The chunk's uncompressed records (Message records only, here).
+        records : bytes-like
+            The chunk's uncompressed records (Message records only, here); read, not kept (a
+            view of a buffer the caller reuses is fine).
         index : dict
             ``channel_id -> (log_times, offsets)``, uint64 arrays, for every channel with messages in
             the chunk; offsets into ``records``.
@@ -152,11 +173,17 @@ class McapFile:
         if not starts:
             return
         start, end = min(starts), max(ends)
+        size = memoryview(records).nbytes
+        crc = crc32(records)
         compressed = self._compressor.compress(records)
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=zlib.crc32(records), uncompressed_size=len(records))
-        chunk_offset = self._write_records(chunk)
-        index_start = self._stream.tell()
+        # The Chunk record, as mcap.records.Chunk.write lays it out, without copying the data twice.
+        head = struct.pack("<BQQQQI", Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + len(_ZSTD) + 8 + len(compressed),
+                           start, end, size, crc) + struct.pack("<I", len(_ZSTD)) + _ZSTD + \
+            struct.pack("<Q", len(compressed))
+        chunk_offset = self._stream.tell()
+        self._stream.write(head)
+        self._stream.write(compressed)
+        index_start = chunk_offset + len(head) + len(compressed)
         offsets: dict[int, int] = {}
         pieces = []
         pos = index_start
@@ -172,7 +199,7 @@ class McapFile:
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=index_start - chunk_offset, message_index_offsets=offsets,
             message_index_length=pos - index_start, compression="zstd", compressed_size=len(compressed),
-            uncompressed_size=len(records)))
+            uncompressed_size=size))
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
         self._stream.flush()

@@ -19,6 +19,8 @@ The offsets are the body positions of models/aero.xml (``yoke`` at 0.176 m above
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
@@ -91,14 +93,62 @@ def frame_transforms(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> 
 VARINT_WIDTH = 5
 
 
-def _fixed_varints(values: np.ndarray, width: int = VARINT_WIDTH) -> np.ndarray:
-    """Non-negative integers as protobuf varints of exactly ``width`` bytes, shape ``(n, width)``.
+@dataclass(frozen=True)
+class FixedPayload:
+    """A message whose every instance has the same bytes except at a few fixed slots.
+
+    What lets a whole batch of such messages be laid out by numpy: a copy of :attr:`template` per
+    message, then one assignment per slot for the whole batch (:mod:`twin.log.chunks` lays them out
+    inside its step records; :func:`frame_transforms_block` on their own).
+
+    Attributes
+    ----------
+    template : bytes
+        One serialized message with placeholder bytes at the slots.
+    slots : tuple of (name, numpy format, offsets)
+        Each slot's value is written, in the little-endian numpy format, at every one of its byte
+        offsets into the payload (a value can appear more than once in a message).
+    """
+
+    template: bytes
+    slots: tuple
+
+    @property
+    def size(self) -> int:
+        """Bytes of one payload."""
+        return len(self.template)
+
+    def dtype(self) -> np.dtype:
+        """A numpy record of one payload whose fields are the slots (``name_k`` for its k-th offset);
+        the bytes between them are left alone (they keep the template)."""
+        names, formats, offsets = [], [], []
+        for name, fmt, where in self.slots:
+            for k, at in enumerate(where):
+                names.append(f"{name}_{k}")
+                formats.append(fmt)
+                offsets.append(at)
+        return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size})
+
+
+def _varint_parts(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Non-negative integers (< 2**35) as protobuf varints of exactly :data:`VARINT_WIDTH` (5) bytes,
+    split as (the first four bytes as a little-endian uint32, the fifth byte as uint8).
 
     Protobuf parsers read a varint up to its first byte without the continuation bit, so a value
     padded with continuation bytes (``0x83 0x80 0x80 0x80 0x00`` for 3) decodes to the same number;
     the fixed width is what lets a whole batch be laid out at once. Five bytes hold 35 bits: any
     nanoseconds field (< 1e9) and the seconds of any uint64 log time (< 1.9e10 s).
     """
+    v = np.asarray(values, dtype=np.uint64)
+    m = np.uint64(0x7F)
+    low = ((v & m) | ((v << np.uint64(1)) & (m << np.uint64(8))) | ((v << np.uint64(2)) & (m << np.uint64(16))) |
+           ((v << np.uint64(3)) & (m << np.uint64(24))) | np.uint64(0x80808080))
+    return low.astype(np.uint32), ((v >> np.uint64(28)) & m).astype(np.uint8)
+
+
+def _fixed_varints(values: np.ndarray, width: int = VARINT_WIDTH) -> np.ndarray:
+    """Non-negative integers as protobuf varints of exactly ``width`` bytes, shape ``(n, width)``
+    (the byte-by-byte definition; :func:`_varint_parts` computes the same bytes for width 5)."""
     v = np.asarray(values, dtype=np.uint64)
     out = np.empty((v.shape[0], width), dtype=np.uint8)
     for k in range(width):
@@ -107,9 +157,10 @@ def _fixed_varints(values: np.ndarray, width: int = VARINT_WIDTH) -> np.ndarray:
     return out
 
 
-def _frame_transforms_template():
-    """One ``world -> yoke -> beam`` FrameTransforms payload with every field present, and the byte
-    offsets of what changes per step: ``(template, seconds, nanos, yoke_rot_zw, beam_rot_yw)``."""
+def _frame_transforms_payload() -> FixedPayload:
+    """One ``world -> yoke -> beam`` FrameTransforms payload with every field present, and the slots
+    of what changes per step: the stamp's seconds and nanos varints (in both transforms), the yoke's
+    rotation z and w, the beam's rotation y and w."""
     def field(number, wire, body=b""):
         return bytes([(number << 3) | wire]) + body
 
@@ -133,14 +184,38 @@ def _frame_transforms_template():
         rot = start + body.index(field(5, 2, length(rotation))) + 2
         marks.append((start + 3, start + 4 + VARINT_WIDTH, rot))
         out += field(1, 2, length(body))
-    (sec, nanos, yoke_rot), (_, _, beam_rot) = marks
+    (sec0, nanos0, yoke_rot), (sec1, nanos1, beam_rot) = marks
     # Both transforms carry the same stamp; the yoke turns about z (x, y, z, w: z and w change), the
     # beam about -y (y and w change). Offsets are of the 8 bytes of each double after its tag.
-    return (np.frombuffer(out, dtype=np.uint8), (sec, marks[1][0]), (nanos, marks[1][1]),
-            (yoke_rot + 2 * 9 + 1, yoke_rot + 3 * 9 + 1), (beam_rot + 1 * 9 + 1, beam_rot + 3 * 9 + 1))
+    return FixedPayload(out, (
+        ("sec_lo", "<u4", (sec0, sec1)), ("sec_hi", "u1", (sec0 + 4, sec1 + 4)),
+        ("nsec_lo", "<u4", (nanos0, nanos1)), ("nsec_hi", "u1", (nanos0 + 4, nanos1 + 4)),
+        ("yoke_z", "<f8", (yoke_rot + 2 * 9 + 1,)), ("yoke_w", "<f8", (yoke_rot + 3 * 9 + 1,)),
+        ("beam_y", "<f8", (beam_rot + 1 * 9 + 1,)), ("beam_w", "<f8", (beam_rot + 3 * 9 + 1,))))
 
 
-_FT_TEMPLATE = _frame_transforms_template()
+#: The layout of :func:`frame_transforms_block`'s payloads.
+FRAME_TRANSFORMS_PAYLOAD = _frame_transforms_payload()
+
+
+def frame_transforms_slots(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> dict[str, np.ndarray]:
+    """The slot values of :data:`FRAME_TRANSFORMS_PAYLOAD` for a batch of steps, slot name -> array.
+
+    Parameters
+    ----------
+    log_ns : ndarray of uint64
+        Time of each step, ns (the transforms' timestamps, equal to the messages' log times).
+    theta, psi : ndarray
+        Pitch and yaw angles, rad (NaN draws the level, forward pose).
+    """
+    theta = np.nan_to_num(np.asarray(theta, dtype=float)) * 0.5
+    psi = np.nan_to_num(np.asarray(psi, dtype=float)) * 0.5
+    ns = np.asarray(log_ns, dtype=np.uint64)
+    secs = ns // np.uint64(1_000_000_000)
+    sec_lo, sec_hi = _varint_parts(secs)
+    nsec_lo, nsec_hi = _varint_parts(ns - secs * np.uint64(1_000_000_000))
+    return {"sec_lo": sec_lo, "sec_hi": sec_hi, "nsec_lo": nsec_lo, "nsec_hi": nsec_hi,
+            "yoke_z": np.sin(psi), "yoke_w": np.cos(psi), "beam_y": -np.sin(theta), "beam_w": np.cos(theta)}
 
 
 def frame_transforms_block(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
@@ -148,23 +223,19 @@ def frame_transforms_block(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarra
 
     The same ``foxglove.FrameTransforms`` messages (tests/test_log.py parses both and compares them),
     encoded with every field present and the timestamps as fixed-width varints, so that every step
-    has the same layout and a batch is filled column by column in numpy instead of building one
-    protobuf object per step (which cost the logger's thread about 5 us a step).
+    has the same layout (:data:`FRAME_TRANSFORMS_PAYLOAD`) and a batch is filled slot by slot in
+    numpy instead of building one protobuf object per step (which cost the logger's thread about
+    5 us a step). The recorder lays the same payloads out inside its chunk's step records
+    (:class:`twin.log.chunks.StepLayout`).
     """
-    template, secs_at, nanos_at, yoke_at, beam_at = _FT_TEMPLATE
-    theta = np.nan_to_num(np.asarray(theta, dtype=float))
-    psi = np.nan_to_num(np.asarray(psi, dtype=float))
-    ns = np.asarray(log_ns, dtype=np.uint64)
-    n = ns.shape[0]
-    block = np.tile(template, (n, 1))
-    secs, nanos = _fixed_varints(ns // np.uint64(1_000_000_000)), _fixed_varints(ns % np.uint64(1_000_000_000))
-    for at in secs_at:
-        block[:, at:at + VARINT_WIDTH] = secs
-    for at in nanos_at:
-        block[:, at:at + VARINT_WIDTH] = nanos
-    for at, value in ((yoke_at[0], np.sin(psi / 2)), (yoke_at[1], np.cos(psi / 2)),
-                      (beam_at[0], -np.sin(theta / 2)), (beam_at[1], np.cos(theta / 2))):
-        block[:, at:at + 8] = value.astype("<f8").view(np.uint8).reshape(n, 8)
+    layout = FRAME_TRANSFORMS_PAYLOAD
+    n = np.asarray(log_ns).shape[0]
+    block = np.tile(np.frombuffer(layout.template, dtype=np.uint8), (n, 1))
+    view = block.view(layout.dtype()).reshape(n)
+    values = frame_transforms_slots(log_ns, theta, psi)
+    for name, _, where in layout.slots:
+        for k in range(len(where)):
+            view[f"{name}_{k}"] = values[name]
     return block
 
 

@@ -1,11 +1,12 @@
 """The MCAP recorder: every control step of a run, to a file Foxglove opens without a plugin.
 
 :class:`McapRecorder` implements :class:`twin.recording.Recorder` and its optional block method
-(:class:`twin.recording.BlockRecorder`). The loop's thread copies each row into a buffer (about a
-microsecond), or a whole block of rows with one slice copy (``record_block``: the same messages,
-sequence numbers and log times; every row of a block has the block's arrival as its publish time);
-buffered rows become chunks (:mod:`twin.log.chunks`),
-compressed with zstd and written, each chunk followed by a flush to the operating system. A chunk is
+(:class:`twin.recording.BlockRecorder`). The loop's thread copies each row into a buffer (about
+0.7 us a row, a lock and a clock read included), or a whole block of rows with one slice copy
+(``record_block``: the same messages, sequence numbers and log times; every row of a block has the
+block's arrival as its publish time). Buffered rows become chunks (:mod:`twin.log.chunks`),
+compressed with zstd (:mod:`twin.log.mcapfile`) and written, each chunk followed by a flush to the
+operating system. A chunk is
 closed when the buffer is full or when its oldest row is older than half of ``flush_interval_s``;
 so a process killed with SIGKILL loses at most about ``flush_interval_s`` (0.5 s by default) of
 wall-clock logging, and never anything older. ``aero-twin log recover`` rebuilds the index of such
@@ -16,7 +17,8 @@ a file. Who writes the chunks is a choice (``writes_in_loop``):
 - the loop's own thread, for simulated runs (``run``, ``compare``, ``reproduce``): a second thread
   sharing the GIL with a loop that releases it at every ``mj_step`` makes the two hand the GIL back
   and forth thousands of times a second, which costs more than the writing itself (measured, Case I
-  on MuJoCo: +15-17 us a step with the thread, +4-6 us written in the loop). A watchdog thread still
+  on MuJoCo with the Python loop: +15-17 us a step with the thread, +4-6 us written in the loop,
+  before the encoding of docs/logs.md's 2026-12-15 figures). A watchdog thread still
   writes what waits when the loop stops recording (a stall), so the SIGKILL bound holds either way.
 
 What the file holds (docs/logs.md has the full list):
@@ -44,7 +46,7 @@ import numpy as np
 from twin import __version__
 from twin.errors import UserError
 from twin.log import wellknown
-from twin.log.chunks import StepLayout, log_times_ns, message_record, message_records
+from twin.log.chunks import StepLayout, log_times_ns, message_record
 from twin.log.mcapfile import McapFile
 from twin.log.schemas import CHANNELS_KEY, row_topics
 
@@ -52,8 +54,10 @@ from twin.log.schemas import CHANNELS_KEY, row_topics
 FORMAT_VERSION = "1"
 #: Default bound on the wall-clock logging a SIGKILL may lose, s (the issue asks for at most 1 s).
 FLUSH_INTERVAL_S = 0.5
-#: Default steps per chunk when the loop runs faster than real time (~4 MB uncompressed per chunk).
-CHUNK_STEPS = 8192
+#: Default steps per chunk when the loop runs faster than real time (~1.4 MB uncompressed per chunk
+#: at 705 bytes a step: the chunk being laid out and compressed stays in a core's L2 cache, which
+#: made logging ~0.3 us a step cheaper than 8192 steps did; the file is the same size).
+CHUNK_STEPS = 2048
 
 
 def to_json(value) -> str:
@@ -105,7 +109,10 @@ class McapRecorder:
         #: Who writes the chunks (class docstring); may be changed until :meth:`begin`.
         self.writes_in_loop = bool(writes_in_loop)
         self._in_loop = False      # what begin() fixed writes_in_loop to, for the run
-        self._lock = threading.Condition()
+        # The buffer's lock: a plain lock taken directly by record() (cheaper than entering the
+        # Condition, which is Python code), and the Condition on it that the writer thread waits on.
+        self._mutex = threading.Lock()
+        self._lock = threading.Condition(self._mutex)
         self._write_lock = threading.Lock()   # one writer of the file at a time (loop or watchdog)
         self._thread: threading.Thread | None = None
         self._file = None
@@ -113,12 +120,12 @@ class McapRecorder:
         self._error: BaseException | None = None
         self._ended = False
         self._stopping = False
-        self._steps = 0            # rows recorded
         self._written = 0          # rows handed to the writer so far (sequence of the next batch)
         self._n = 0                # rows in the current buffer
         self._buf = None
         self._pub = None
-        self._buf_since = 0.0      # time.perf_counter() (s) when the current buffer's first row arrived
+        self._buf_since = 0        # time.perf_counter_ns() when the current buffer's first row arrived
+        self._half_ns = int(self._interval * 5e8)   # a buffer this old (ns) is closed by the loop
         self._full: list = []      # batches waiting for the writer
         self._events: list = []
         self._scene: bytes | None = None
@@ -143,9 +150,10 @@ class McapRecorder:
             sid = self._mcap.add_schema(topic.message, "protobuf", topic.schema_data())
             ids.append(self._mcap.add_channel(topic.topic, "protobuf", sid,
                                               {CHANNELS_KEY: json.dumps(list(topic.channels))}))
-        self._layout = StepLayout(self._topics, ids)
         self._tf_cols = self._angle_columns()
         self._tf_id = self._channel("/tf", wellknown.FRAME_TRANSFORMS) if self._tf_cols else None
+        fixed = [(self._tf_id, wellknown.FRAME_TRANSFORMS_PAYLOAD)] if self._tf_cols else []
+        self._layout = StepLayout(self._topics, ids, fixed, capacity=self._cap)
         self._scene_id = self._channel("/aero/scene", wellknown.SCENE_UPDATE) if self._tf_cols else None
         self._log_id = self._channel("/log", wellknown.LOG)
         run_meta = dict(meta)
@@ -171,20 +179,21 @@ class McapRecorder:
         self._thread.start()
 
     def record(self, row) -> None:
-        """Buffer one step (the writer thread encodes and writes it)."""
+        """Buffer one step (the writer thread, or this thread when the chunk is due, writes it).
+
+        Its publish time is the wall clock when this is called (Unix epoch ns).
+        """
         if self._error is not None:
             self._raise_writer_error()
-        with self._lock:
+        now = time.perf_counter_ns()
+        with self._mutex:
             i = self._n
-            now = time.perf_counter_ns()
             if i == 0:
-                self._buf_since = now * 1e-9
+                self._buf_since = now
             self._buf[i] = row
             self._pub[i] = self._epoch_ns + now
-            self._n = i + 1
-            self._steps += 1
-            full = self._n == self._cap
-            if not (full or (self._in_loop and now * 1e-9 - self._buf_since >= self._interval / 2)):
+            self._n = i = i + 1
+            if i < self._cap and not (self._in_loop and now - self._buf_since >= self._half_ns):
                 return
             self._hand_off()
             if not self._in_loop:
@@ -230,20 +239,18 @@ class McapRecorder:
         k = rows.shape[0]
         now = time.perf_counter_ns()
         pub = self._epoch_ns + now
-        now_s = now * 1e-9
         done = 0
         while done < k:
-            with self._lock:
+            with self._mutex:
                 i = self._n
                 if i == 0:
-                    self._buf_since = now_s
+                    self._buf_since = now
                 take = min(k - done, self._cap - i)
                 self._buf[i: i + take] = rows[done: done + take]
                 self._pub[i: i + take] = pub
-                self._n = i + take
-                self._steps += take
+                self._n = i = i + take
                 done += take
-                if not (self._n == self._cap or (self._in_loop and now_s - self._buf_since >= self._interval / 2)):
+                if i < self._cap and not (self._in_loop and now - self._buf_since >= self._half_ns):
                     continue
                 self._hand_off()
                 if not self._in_loop:
@@ -272,7 +279,7 @@ class McapRecorder:
         try:
             if self._error is not None:
                 self._raise_writer_error()
-            end = {"steps": str(self._steps), "wall_time_s": repr(time.perf_counter() - self._begin_wall)}
+            end = {"steps": str(self._written + self._n), "wall_time_s": repr(time.perf_counter() - self._begin_wall)}
             if summary is not None:
                 end["summary"] = to_json(summary)
             self._mcap.add_metadata("aero-twin.end", end)
@@ -323,7 +330,8 @@ class McapRecorder:
             while True:
                 with self._lock:
                     self._lock.wait_for(lambda: self._stopping, timeout=self._interval / 4)
-                    stalled = (self._n or self._events) and time.perf_counter() - self._buf_since >= 0.6 * self._interval
+                    stalled = (self._n or self._events) and \
+                        time.perf_counter_ns() - self._buf_since >= 1.2 * self._half_ns
                     if stalled or self._stopping:
                         self._hand_off()
                     stop = self._stopping
@@ -342,7 +350,7 @@ class McapRecorder:
                 with self._lock:
                     self._lock.wait_for(lambda: self._full or self._stopping, timeout=half)
                     if not self._full and (self._n or self._events) and \
-                            time.perf_counter() - self._buf_since >= half:
+                            time.perf_counter_ns() - self._buf_since >= self._half_ns:
                         self._hand_off()
                     batches, self._full = self._full, []
                     stop = self._stopping
@@ -360,15 +368,24 @@ class McapRecorder:
         raise RuntimeError(f"the MCAP writer thread of {self.path} failed") from exc
 
     def _write_batch(self, first_seq, rows, pub, events, scene):
-        """Encode one batch as a chunk and write it (writer thread)."""
+        """Encode one batch as a chunk and write it (the writer thread, or the loop's with the watchdog).
+
+        The steps' records (row topics and ``/tf``) are laid out by :class:`StepLayout` in its own
+        buffer and compressed from there; the scene (first chunk) and events follow them.
+        """
         n = len(rows)
         log_ns = log_times_ns(rows[:, self._t_col])
-        parts, index = [], {}
-        pos = 0
+        index = {}
+        records = memoryview(b"")
         if n:
-            parts.append(self._layout.encode(rows, first_seq, log_ns, pub))
+            fixed = ()
+            if self._tf_cols is not None:
+                th, ps, mth, mps = self._tf_cols
+                fixed = (wellknown.frame_transforms_slots(log_ns, _prefer(rows, th, mth), _prefer(rows, ps, mps)),)
+            records = self._layout.encode(rows, first_seq, log_ns, pub, fixed)
             index.update(self._layout.index(0, n, log_ns))
-            pos = n * self._layout.step_size
+        parts = []
+        pos = len(records)
         extra: dict[int, list] = {}
 
         def add(cid, seq, t_ns, p_ns, payload):
@@ -380,13 +397,6 @@ class McapRecorder:
 
         if scene is not None:
             add(self._scene_id, 0, int(log_ns[0]) if n else 0, self._epoch_ns + time.perf_counter_ns(), scene)
-        if n and self._tf_cols is not None:
-            th, ps, mth, mps = self._tf_cols
-            payloads = wellknown.frame_transforms_block(log_ns, _prefer(rows, th, mth), _prefer(rows, ps, mps))
-            records, size = message_records(self._tf_id, first_seq, log_ns, pub, payloads)
-            parts.append(records)
-            index[self._tf_id] = (log_ns, pos + np.arange(n, dtype=np.uint64) * np.uint64(size))
-            pos += n * size
         for t, level, text in events:
             t_ns = int(log_times_ns(np.array([t]))[0])
             add(self._log_id, 0, t_ns, self._epoch_ns + time.perf_counter_ns(),
@@ -394,8 +404,10 @@ class McapRecorder:
         for cid, entries in extra.items():
             arr = np.array(entries, dtype=np.uint64)
             index[cid] = (arr[:, 0], arr[:, 1])
+        if parts:   # rare (the first chunk, events): one copy to append them
+            records = b"".join([records, *parts])
         if index:
-            self._mcap.write_chunk(b"".join(parts), index)
+            self._mcap.write_chunk(records, index)
 
 
 def _prefer(rows: np.ndarray, true_col, meas_col) -> np.ndarray:
