@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from twin.errors import UserError
 from twin.recording import MemoryRecorder, Recording, record_block
 from twin.summary import summarize
 
@@ -112,10 +113,11 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     needs_accel = getattr(controller, "needs_accel", None)
     if needs_accel is not None and hasattr(plant, "report_accel"):
         plant.report_accel = bool(needs_accel)   # the twin's true acceleration costs a forward pass a step
+    reason = _why_not_compiled(engine, plant, controller, reference)
     controller.reset()
     m = plant.reset(initial_state)
     names = channels(controller)
-    compiled = _compiled_loop(engine, plant, controller, reference, m, len(names))
+    compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
     meta["loop_engine"] = "compiled" if compiled is not None else "python"
     for r in all_rec:
         r.begin(names, meta)
@@ -140,23 +142,32 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     return LoopResult(recording, wall, completed, summary)
 
 
-def _compiled_loop(engine: str, plant, controller, reference, measurement, n_columns: int):
-    """The compiled loop for this run, or None for the Python one (``engine`` as in :func:`run_loop`)."""
-    from twin.errors import UserError
-    from twin.kernel import ENGINES, CompiledLoop, KernelUnavailable, why_not
+def _why_not_compiled(engine: str, plant, controller, reference) -> str | None:
+    """Before the plant is reset: why the Python loop runs (``engine`` as in :func:`run_loop`), or None.
+
+    Cheap and import-free for a plant the compiled loop does not know (a remote vehicle is armed by
+    its reset and must get its first command within the watchdog's 50 ms).
+    """
+    from twin.kernel.loop import ENGINES, why_not
     if engine not in ENGINES:
         raise UserError(f"loop engine must be one of {', '.join(ENGINES)}, got {engine!r}.")
     if engine == "python":
-        return None
+        return "the Python loop was asked for"
     reason = why_not(plant, controller, reference)
-    if reason is None:
-        try:
-            return CompiledLoop(plant, controller, reference, measurement, n_columns)
-        except KernelUnavailable as exc:
-            reason = str(exc)
-    if engine == "compiled":
+    if reason is not None and engine == "compiled":
         raise UserError(f"the compiled loop cannot run this: {reason}; use the Python loop (engine 'python').")
-    return None
+    return reason
+
+
+def _compiled_loop(engine: str, plant, controller, reference, measurement, n_columns: int):
+    """The compiled loop for this run (after the resets), or None if it cannot be loaded and ``engine`` is auto."""
+    from twin.kernel import CompiledLoop, KernelUnavailable
+    try:
+        return CompiledLoop(plant, controller, reference, measurement, n_columns)
+    except KernelUnavailable as exc:
+        if engine == "compiled":
+            raise UserError(f"the compiled loop cannot run this: {exc}; use the Python loop (engine 'python').") from exc
+        return None
 
 
 def _run_compiled(compiled, n: int, recorders, progress) -> None:

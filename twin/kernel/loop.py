@@ -86,29 +86,36 @@ _REF_KINDS = {"constant": 0, "sin": 1, "cos": 2}
 _ERR_VOLTS, _ERR_WARNING, _ERR_STATE = 1, 2, 3
 
 
-def _plant_kinds():
-    from twin.analytic import AnalyticPlant
-    from twin.physics import MujocoPlant
-    return {AnalyticPlant: 0, MujocoPlant: 1}
+def _kind(obj, classes: dict[tuple[str, str], int]) -> int | None:
+    """The code of ``type(obj)`` among ``classes`` ((module, class name) -> code), else None.
+
+    Looked up in the modules already imported, never importing one: a run whose plant is not the
+    MuJoCo twin must not pay for importing mujoco here (``fly`` arms a vehicle before its loop
+    starts, and a second's import would trip the vehicle's command watchdog).
+    """
+    import sys
+    for (module, name), code in classes.items():
+        mod = sys.modules.get(module)
+        if mod is not None and type(obj) is getattr(mod, name, None):
+            return code
+    return None
 
 
-def _controller_kinds():
-    from controllers.learning import LearningController
-    from controllers.lqr import LqrController
-    from controllers.pid import PidController
-    return {LearningController: 0, PidController: 1, LqrController: 2}
+_PLANTS = {("twin.analytic", "AnalyticPlant"): 0, ("twin.physics", "MujocoPlant"): 1}
+_CONTROLLER_CLASSES = {("controllers.learning", "LearningController"): 0, ("controllers.pid", "PidController"): 1,
+                       ("controllers.lqr", "LqrController"): 2}
 
 
 def why_not(plant, controller, reference) -> str | None:
     """Why the compiled loop cannot run this closed loop (one sentence), or None if it can."""
     from twin.reference import AxisSignal, Reference
-    if type(plant) not in _plant_kinds():
+    if _kind(plant, _PLANTS) is None:
         return f"the plant is {type(plant).__name__}, not the MuJoCo twin or the analytic model"
-    if type(controller) not in _controller_kinds():
+    if _kind(controller, _CONTROLLER_CLASSES) is None:
         return f"the controller is {type(controller).__name__}, not the shipped learning, PID or LQR controller itself"
     if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
         return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
-    if type(plant).__name__ == "MujocoPlant" and plant.model.nu != 2:
+    if _kind(plant, _PLANTS) == 1 and plant.model.nu != 2:
         return f"the MuJoCo model has {plant.model.nu} actuators, not the AERO's two rotors"
     return None
 
@@ -157,9 +164,9 @@ class CompiledLoop:
     # -- building the structures -------------------------------------------------------------
     def _config(self, plant, controller, reference) -> _Config:
         c = _Config()
-        kind = _plant_kinds()[type(plant)]
+        kind = _kind(plant, _PLANTS)
         c.plant = kind
-        c.controller = _controller_kinds()[type(controller)]
+        c.controller = _kind(controller, _CONTROLLER_CLASSES)
         if kind == 1:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
             c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
