@@ -26,6 +26,7 @@ from controllers.lqr import LqrConfig
 from controllers.pid import PidConfig
 from twin import params, scenarios
 from twin.errors import UserError
+from twin.excitation import Chirp, Multisine, OpenLoopController, Prbs, Steps
 from twin.experiment import controller_for, effective_realism
 from twin.loop import run_loop
 from twin.physics import MujocoWarningError
@@ -231,16 +232,53 @@ def test_a_mujoco_failure_fails_as_in_the_python_loop():
     assert errors["python"] == errors["compiled"]
 
 
+@pytest.mark.parametrize("controller", ["lqr", "pid"])
+def test_the_identification_run_with_its_excitation_gives_the_same_rows(controller):
+    def build():
+        sc, plant, ctrl = _case_parts("sysid", controller, "mujoco", realistic=True)
+        return plant, ctrl, sc.reference, sc.initial_state
+    (a, pa, ca), (b, pb, cb) = _both(build, 1.5)
+    _assert_same_rows(a, b)
+    assert "ctrl.exc_p" in a.recording.channels and np.abs(a.recording["ctrl.exc_p"]).max() > 0.1
+    assert ca.internals() == cb.internals()
+
+
+@pytest.mark.parametrize("signal", [
+    Multisine(amplitude_v=(3.0, 5.0), f_min_hz=0.5, f_max_hz=20.0, n_tones=8, start_s=0.1, offset_v=(1.0, 0.0)),
+    Prbs(amplitude_v=(2.0, 4.0), clock_s=0.02, order=7),
+    Chirp(amplitude_v=(4.0, 6.0), f0_hz=0.2, f1_hz=5.0, sweep_s=0.8, offset_v=(0.0, 1.0)),
+    Steps(steps=((0.0, 2.0, -3.0), (0.4, -1.0, 5.0)), start_s=0.05),
+], ids=["multisine", "prbs", "chirp", "steps"])
+def test_open_loop_excitations_give_the_same_rows(signal):
+    ref = Reference(AxisSignal("constant"), AxisSignal("constant"))
+
+    def build():
+        return make_plant("analytic", params.load("quanser")), OpenLoopController(signal), ref, None
+    (a, *_), (b, *_) = _both(build, 1.0)
+    _assert_same_rows(a, b)
+
+
 def test_compiled_is_refused_in_a_sentence_for_what_it_cannot_run():
-    sc = scenarios.load("sysid")       # the identification excitation wraps the controller
+    class Hover:
+        name = "hover"
+
+        def reset(self):
+            pass
+
+        def update(self, t, measurement, reference):
+            return np.array([12.0, 0.0])
+
+        def internals(self):
+            return {}
+
+    sc = scenarios.load("case1")
     plant = make_plant("mujoco", params.load(sc.params))
-    ctrl = controller_for(sc, "lqr", params.load(sc.controller_params), sc.control_period)
-    with pytest.raises(UserError, match="the controller is ExcitedController"):
-        run_loop(plant, ctrl, sc.reference, 0.1, engine="compiled")
-    res = run_loop(plant, ctrl, sc.reference, 0.1)     # auto: the Python loop
+    with pytest.raises(UserError, match="the controller is Hover, not the shipped"):
+        run_loop(plant, Hover(), sc.reference, 0.1, engine="compiled")
+    res = run_loop(plant, Hover(), sc.reference, 0.1)     # auto: the Python loop
     assert res.recording.meta["loop_engine"] == "python"
     with pytest.raises(UserError, match="loop engine must be one of auto, compiled, python"):
-        run_loop(plant, ctrl, sc.reference, 0.1, engine="fast")
+        run_loop(plant, Hover(), sc.reference, 0.1, engine="fast")
 
 
 def _cli(*args, env=None):

@@ -166,7 +166,8 @@ def _compiled_loop(engine: str, plant, controller, reference, measurement, n_col
         return CompiledLoop(plant, controller, reference, measurement, n_columns)
     except KernelUnavailable as exc:
         if engine == "compiled":
-            raise UserError(f"the compiled loop cannot run this: {exc}; use the Python loop (engine 'python').") from exc
+            raise UserError(f"the compiled loop cannot run this: {str(exc).rstrip('.')}; "
+                            f"use the Python loop (engine 'python').") from exc
         return None
 
 

@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "closed_loop.c"
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror")
 #: The ABI the Python side was written for (``AERO_KERNEL_ABI`` in the source).
-ABI = 1
+ABI = 2
 
 
 class KernelUnavailable(RuntimeError):
@@ -152,6 +152,6 @@ def load() -> ctypes.CDLL:
     lib.aero_sizeof_state.restype = ctypes.c_int
     lib.aero_run.restype = ctypes.c_int64
     lib.aero_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int32,
-                             ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]
+                             ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]
     _LIB = lib
     return lib

@@ -27,10 +27,10 @@
 
 #include <mujoco/mujoco.h>
 
-#define AERO_KERNEL_ABI 1
+#define AERO_KERNEL_ABI 2
 
 enum { PLANT_ANALYTIC = 0, PLANT_MUJOCO = 1 };
-enum { CTRL_LEARNING = 0, CTRL_PID = 1, CTRL_LQR = 2 };
+enum { CTRL_LEARNING = 0, CTRL_PID = 1, CTRL_LQR = 2, CTRL_OPEN_LOOP = 3 };
 enum { DIST_NONE = 0, DIST_TORQUE = 1, DIST_ACCEL = 2 };
 enum { REF_CONSTANT = 0, REF_SIN = 1, REF_COS = 2 };
 enum { OK = 0, ERR_VOLTS = 1, ERR_MUJOCO_WARNING = 2, ERR_STATE = 3 };
@@ -74,6 +74,9 @@ typedef struct {
   /* LQR */
   double K_lqr[8];            /* row-major 2 x 4 */
   int32_t reference_rate;
+  /* a known excitation (twin.excitation): `exc` rows added to the controller's voltages, or the
+   * voltages themselves (CTRL_OPEN_LOOP); recorded as the internals exc_p, exc_y at exc_col */
+  int32_t excited, exc_col;
 } Config;
 
 /* What changes from step to step. Mirrored by twin.kernel.loop._State. */
@@ -365,10 +368,11 @@ int aero_sizeof_state(void) { return (int)sizeof(State); }
 
 /* Run `nsteps` control periods from sample s->k, writing one row of `ncols` doubles per period
  * (twin.loop.BASE_CHANNELS, then the controller's internals). `noise` holds two angle-noise
- * values per period when c->noise is set. Returns the number of rows written; *status is OK, or
+ * values per period when c->noise is set, `exc` two excitation voltages per period when
+ * c->excited is set (twin.excitation.ExcitedController / OpenLoopController: the signal at t). Returns the number of rows written; *status is OK, or
  * the ERR_* code of the period that failed (its row is not written, as in the Python loop). */
 int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_t ncols,
-                 const double* noise, int32_t* status) {
+                 const double* noise, const double* exc, int32_t* status) {
   *status = OK;
   for (int64_t j = 0; j < nsteps; j++) {
     double t = (double)s->k * c->control_period;
@@ -384,7 +388,14 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     memcpy(rat, s->rates, sizeof rat);
     if (c->controller == CTRL_LEARNING) learning_update(c, s, r0, r1, r2, v, internals);
     else if (c->controller == CTRL_PID) pid_update(c, s, r0, v, internals);
-    else lqr_update(c, s, r0, r1, v);
+    else if (c->controller == CTRL_LQR) lqr_update(c, s, r0, r1, v);
+    else { v[0] = 0.0; v[1] = 0.0; }
+    if (c->excited) {
+      const double* e = exc + 2 * j;
+      if (c->controller == CTRL_OPEN_LOOP) { v[0] = e[0]; v[1] = e[1]; }
+      else { v[0] = v[0] + e[0]; v[1] = v[1] + e[1]; }
+      row[c->exc_col] = e[0]; row[c->exc_col + 1] = e[1];
+    }
     int rc = plant_step(c, s, v, noise ? noise + 2 * j : NULL);
     if (rc != OK) { *status = rc; return j; }
     row[0] = t;

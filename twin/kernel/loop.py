@@ -14,8 +14,10 @@ The compiled loop takes a run when every part is one it reproduces exactly (:fun
   disturbance, rotor lag, encoder counts, differentiated rates, noise: the noise is drawn from the
   plant's own generator, two values per step, as :class:`twin.sensors.SensorModel` draws it);
 * controller: :class:`controllers.learning.LearningController`,
-  :class:`controllers.pid.PidController`, :class:`controllers.lqr.LqrController` themselves (a
-  wrapper such as the system-identification excitation runs in Python);
+  :class:`controllers.pid.PidController`, :class:`controllers.lqr.LqrController`, alone or with a
+  known excitation added (:class:`twin.excitation.ExcitedController`, the ``sysid`` scenario), and
+  the open-loop excitation (:class:`twin.excitation.OpenLoopController`, ``validate``'s profiles);
+  the excitation's own ``at(t)`` is evaluated in Python for each step of a block and handed in;
 * reference: :class:`twin.reference.Reference` of two :class:`~twin.reference.AxisSignal`.
 
 Anything else (a remote plant, a batch plant, another controller) runs in Python, unchanged.
@@ -65,6 +67,7 @@ class _Config(ctypes.Structure):
         ("kp", _d2), ("ki", _d2), ("kd", _d2), ("aw", _d2), ("K", ctypes.c_double * 4),
         ("pid_v_max", ctypes.c_double), ("pid_dt", ctypes.c_double),
         ("K_lqr", ctypes.c_double * 8), ("reference_rate", ctypes.c_int32),
+        ("excited", ctypes.c_int32), ("exc_col", ctypes.c_int32),
     ]
 
 
@@ -103,7 +106,17 @@ def _kind(obj, classes: dict[tuple[str, str], int]) -> int | None:
 
 _PLANTS = {("twin.analytic", "AnalyticPlant"): 0, ("twin.physics", "MujocoPlant"): 1}
 _CONTROLLER_CLASSES = {("controllers.learning", "LearningController"): 0, ("controllers.pid", "PidController"): 1,
-                       ("controllers.lqr", "LqrController"): 2}
+                       ("controllers.lqr", "LqrController"): 2, ("twin.excitation", "OpenLoopController"): 3}
+_EXCITED = {("twin.excitation", "ExcitedController"): 1}
+
+
+def _unwrap(controller):
+    """(the controller whose law runs, the excitation signal or None)."""
+    if _kind(controller, _EXCITED) is not None:
+        return controller.base, controller.signal
+    if _kind(controller, _CONTROLLER_CLASSES) == 3:
+        return controller, controller.signal
+    return controller, None
 
 
 def why_not(plant, controller, reference) -> str | None:
@@ -111,8 +124,10 @@ def why_not(plant, controller, reference) -> str | None:
     from twin.reference import AxisSignal, Reference
     if _kind(plant, _PLANTS) is None:
         return f"the plant is {type(plant).__name__}, not the MuJoCo twin or the analytic model"
-    if _kind(controller, _CONTROLLER_CLASSES) is None:
-        return f"the controller is {type(controller).__name__}, not the shipped learning, PID or LQR controller itself"
+    base, _ = _unwrap(controller)
+    if _kind(base, _CONTROLLER_CLASSES) is None:
+        return (f"the controller is {type(base).__name__}, not the shipped learning, PID or LQR controller "
+                f"(or one of them with a known excitation)")
     if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
         return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
     if _kind(plant, _PLANTS) == 1 and plant.model.nu != 2:
@@ -160,13 +175,19 @@ class CompiledLoop:
         self._status = ctypes.c_int32(0)
         self._rng = plant._sensors._rng if self._cfg.noise else None
         self._noise_std = plant.realism.noise_std_rad
+        self._signal = _unwrap(controller)[1]
+        self._dt = plant.control_period
 
     # -- building the structures -------------------------------------------------------------
     def _config(self, plant, controller, reference) -> _Config:
         c = _Config()
         kind = _kind(plant, _PLANTS)
         c.plant = kind
+        controller, signal = _unwrap(controller)
         c.controller = _kind(controller, _CONTROLLER_CLASSES)
+        if signal is not None:
+            c.excited = 1
+            c.exc_col = 23 + len(controller.internals()) if c.controller != 3 else 23
         if kind == 1:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
             c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
@@ -188,7 +209,6 @@ class CompiledLoop:
         for i, sig in enumerate((reference.pitch, reference.yaw)):
             c.ref_kind[i] = _REF_KINDS[sig.kind]
             c.ref_amp[i], c.ref_omega[i], c.ref_phase[i], c.ref_offset[i] = sig.amplitude, sig.omega, sig.phase, sig.offset
-        name = controller.name
         if c.controller == _CONTROLLERS["learning"]:
             law = controller._law
             c.belief = _model(controller.belief)
@@ -210,13 +230,13 @@ class CompiledLoop:
             c.K_inv = (ctypes.c_double * 4)(*np.asarray(controller._K_inv, dtype=float).ravel().tolist())
             c.K = (ctypes.c_double * 4)(*np.asarray(controller._K, dtype=float).ravel().tolist())
             c.pid_v_max, c.pid_dt = controller._v_max, controller.control_period
-        else:
-            assert name == "lqr"
+        elif c.controller == _CONTROLLERS["lqr"]:
             c.K_lqr = (ctypes.c_double * 8)(*np.asarray(controller.design.K, dtype=float).ravel().tolist())
             c.reference_rate = int(bool(controller.config.reference_rate))
         return c
 
     def _initial_state(self, plant, controller, m) -> _State:
+        controller = _unwrap(controller)[0]
         s = _State()
         s.k = plant._step_index
         s.x = (ctypes.c_double * 4)(*np.asarray(m.state, dtype=float).tolist())
@@ -246,12 +266,15 @@ class CompiledLoop:
         """
         k = rows.shape[0]
         assert rows.flags.c_contiguous and rows.dtype == np.float64 and rows.shape[1] == self.n_columns
-        noise = None
+        noise = exc = None
         if self._rng is not None:
             noise = np.ascontiguousarray(self._rng.normal(0.0, self._noise_std, size=(k, 2)))
+        if self._signal is not None:   # the signal's own at(t), step by step: the Python loop's values
+            k0, dt, at = int(self._state.k), self._dt, self._signal.at
+            exc = np.array([np.asarray(at((k0 + j) * dt), dtype=float) for j in range(k)]).reshape(k, 2)
         done = self._lib.aero_run(ctypes.byref(self._cfg), ctypes.byref(self._state), k, rows.ctypes.data,
                                   self.n_columns, None if noise is None else noise.ctypes.data,
-                                  ctypes.byref(self._status))
+                                  None if exc is None else exc.ctypes.data, ctypes.byref(self._status))
         return int(done)
 
     def failure(self) -> BaseException | None:
@@ -278,8 +301,11 @@ class CompiledLoop:
         ``last_row`` is the last row recorded (None if none was): the controller's report of its
         last sample (``internals()``) is rebuilt from it.
         """
-        s, plant, ctrl = self._state, self.plant, self.controller
+        s, plant = self._state, self.plant
+        ctrl, signal = _unwrap(self.controller)
         arr = np.array
+        if signal is not None and last_row is not None:   # ExcitedController / OpenLoopController._last
+            self.controller._last = arr(last_row[self._cfg.exc_col: self._cfg.exc_col + 2])
         plant._step_index = int(s.k)
         plant._volts, plant._tau = arr(s.volts[:]), arr(s.tau[:])
         plant._lag.v = arr(s.lag_v[:])
