@@ -54,7 +54,7 @@ def main(args) -> int:
     s = res.summary
     print(f"{sc.name} {args.controller} on {args.plant}: RMS error (2nd half) pitch {s['rms_error_deg']['pitch']:.4f} deg, "
           f"yaw {s['rms_error_deg']['yaw']:.4f} deg; max |V| {s['max_abs_voltage']['pitch']:.2f} / "
-          f"{s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall")
+          f"{s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall ({res.recording.meta['loop_engine']} loop)")
     if args.video:
         write_video(res.recording, out / "video.mp4", args.quiet)
     logged = "" if args.no_log else f", the log {out / 'run.mcap'}"

@@ -11,7 +11,11 @@ from twin.kernel.build import KernelUnavailable, build
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m twin.kernel", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m twin.kernel",
+        description="Compile the closed-loop kernel (twin/kernel/closed_loop.c) against the installed MuJoCo, or find "
+                    "it cached, and print the library's path. Exit 1, with the reason, where it cannot be built: "
+                    "runs then use the Python loop.")
     ap.add_argument("action", choices=["build"], help="build: compile (or find cached) the kernel")
     ap.add_argument("--force", action="store_true", help="rebuild even if a cached library exists")
     args = ap.parse_args(argv)
