@@ -230,3 +230,73 @@ def test_mujoco_rollout_threads_do_not_change_the_result():
         plant.close()
     for ch in runs[0]:
         np.testing.assert_array_equal(runs[0][ch], runs[1][ch])
+
+
+def test_mujoco_batch_engine_runs_on_mujoco_batch_with_per_rollout_fields():
+    """One mujoco.batch.Batch; a parameter changed in one rollout changes that rollout only."""
+    import mujoco.batch
+
+    sc = scenarios.load("case1")
+    p = params.load(sc.params)
+    odd = p.replace(Jp=p.Jp * 1.2, Dp=p.Dp * 1.5)
+    runs = {}
+    for name, sets in (("same", [p, p, p]), ("odd", [p, odd, p])):
+        plant = make_batch_plant("mujoco", sets, disturbance=sc.disturbance)
+        assert isinstance(plant.batch, mujoco.batch.Batch) and plant.batch.nsim == 3
+        if name == "odd":
+            assert plant.per_rollout == "fields" and plant.batch.models is None
+            damping = plant.batch.expanded("dof_damping")[:, plant.axes.dof[0]]
+            assert damping.tolist() == [p.Dp, odd.Dp, p.Dp]
+            assert "body_inertia" in plant.expanded
+        else:
+            assert plant.per_rollout == "shared" and not plant.expanded
+        ctrl = make_batch_controller("learning", params.load(sc.controller_params), 1e-3, 3, learning=sc.learning)
+        runs[name] = run_batch(plant, ctrl, sc.reference, 0.5, initial_state=sc.initial_state,
+                               record=("theta", "psi")).recording
+        plant.close()
+    for ch in ("theta", "psi"):
+        np.testing.assert_array_equal(runs["odd"][ch][:, [0, 2]], runs["same"][ch][:, [0, 2]])
+        assert np.abs(runs["odd"][ch][1:, 1] - runs["same"][ch][1:, 1]).min() > 0
+
+
+def test_mujoco_batch_on_the_compiled_models_gives_the_same_bits():
+    """per_rollout='models' (Batch.set_models) against the expanded fields of the default."""
+    sc = scenarios.load("case1")
+    sets = draws(params.load(sc.params))
+    runs = []
+    for how in ("fields", "models"):
+        plant = make_batch_plant("mujoco", sets, disturbance=sc.disturbance)
+        if how == "models":
+            plant.close()
+            from twin.batch import MujocoBatchPlant
+            plant = MujocoBatchPlant(sets, disturbance=sc.disturbance, per_rollout="models")
+            assert plant.batch.models == tuple(plant.models)
+        assert plant.per_rollout == how
+        ctrl = make_batch_controller("pid", params.load(sc.controller_params), 1e-3, len(sets))
+        runs.append(run_batch(plant, ctrl, sc.reference, 0.3, record=("theta", "psi", "v_p")).recording)
+        plant.close()
+    for ch in runs[0]:
+        np.testing.assert_array_equal(runs[0][ch], runs[1][ch])
+
+
+@pytest.mark.parametrize("kind", ["analytic", "mujoco"])
+def test_a_diverging_rollout_is_marked_failed_and_the_others_go_on(kind):
+    """A velocity MuJoCo calls unstable (it warns and resets that simulation) fails its rollout at t = 0."""
+    sc = scenarios.load("case1")
+    p = params.load(sc.params)
+    x0 = np.zeros((3, 4))
+    x0[1, 2] = 1e200
+    plant = make_batch_plant(kind, [p, p, p.replace(Jp=p.Jp * 1.1)], disturbance=sc.disturbance)
+    ctrl = make_batch_controller("lqr", params.load(sc.controller_params), 1e-3, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_batch(plant, ctrl, sc.reference, 0.05, initial_state=x0, record=("theta",))
+    plant.close()
+    assert res.metrics["failed"].tolist() == [0.0, 1.0, 0.0]
+    assert res.metrics["fail_time_s"][1] == 0.0
+    assert np.isnan(res.recording["theta"][:, 1]).all() and np.isfinite(res.recording["theta"][:, [0, 2]]).all()
+    alone = make_batch_plant(kind, [p], disturbance=sc.disturbance)
+    ref = run_batch(alone, make_batch_controller("lqr", params.load(sc.controller_params), 1e-3, 1), sc.reference,
+                    0.05, initial_state=np.zeros(4), record=("theta",))
+    alone.close()
+    np.testing.assert_array_equal(res.recording["theta"][:, 0], ref.recording["theta"][:, 0])

@@ -7,20 +7,27 @@ Row ``k`` means what it means in :func:`twin.loop.run_loop` (the sample at ``t_k
 rollout equals the single run of its parameters (``tests/test_batch.py`` checks 1e-9; the analytic
 batch and the MuJoCo batch give the same bits as the single runs on this machine).
 
-MuJoCo side. MuJoCo 4.0.1 has no ``mujoco.batch`` module; ``mujoco.rollout`` rolls out *open-loop*
-control sequences for a list of models (one per rollout, same sizes) and initial states, on a thread
-pool. A closed loop needs the controller between every two steps, so :class:`MujocoBatchPlant`
-calls rollout with ``nstep`` = the physics steps of one control period, state in and state out
-(``mjSTATE_FULLPHYSICS``), controls ``mjSTATE_CTRL | mjSTATE_QFRC_APPLIED`` (voltages and the
-disturbance torque): one call per control step serves all ``n`` rollouts in C, and the controller
-update between calls is one vectorized numpy evaluation. docs/performance.md says why and what it
-costs against bare rollout stepping.
+MuJoCo side. :class:`MujocoBatchPlant` steps a :class:`mujoco.batch.Batch`: ``n`` simulations
+of one model whose state rows (``mjSTATE_INTEGRATION``: time, qpos, qvel, ctrl, qfrc_applied, ...)
+the plant reads and writes in place, and one ``Batch.step`` per control period (per physics step
+with rotor lag) advances all of them in C, on ``threads`` threads. The controller runs between two
+calls as one vectorized numpy evaluation on ``(n, 2)`` arrays. Each rollout equals a loop over one
+``MjData`` bit for bit (MuJoCo's guarantee, and ``tests/test_batch.py`` checks it against the single
+runs). The engine before it, one ``mujoco.rollout`` call per control step (state in, state out),
+costs as much with one model shared by all rollouts and 1.5 times as much at n = 1000 rollouts of
+distinct parameter sets (docs/performance.md §2).
 
-Each rollout gets its own ``MjModel``, :func:`twin.physics.dynamics_model` of its parameter set
-(models/aero.xml with the visual elements removed, as :class:`twin.physics.MujocoPlant` steps it):
-geoms, meshes, materials and sensors carry no dynamics in models/aero.xml (``contype = conaffinity
-= 0``, ``mass = 0``, ``inertiafromgeom = false``), and without them a model is 10 kB instead of
-390 kB and steps 25 % faster, with the same trajectory bit for bit.
+Each rollout's parameter set compiles its own :func:`twin.physics.dynamics_model` (models/aero.xml
+with the visual elements removed, as :class:`twin.physics.MujocoPlant` steps it: geoms, meshes,
+materials and sensors carry no dynamics there, and without them a step costs a quarter less with
+the same trajectory bit for bit). The batch runs on the first model with every model field in which
+the rollouts' models differ *expanded* to their values (``Batch.expand``: masses, inertias, gears,
+damping and what the compiler derives from them; 7 small arrays when Jp and Kpp vary), which steps
+as fast as one shared model; ``per_rollout = 'models'`` gives the batch the compiled models themselves
+(``Batch.set_models``), the same bits but 10 kB of model per rollout to walk through at every call,
+which at n = 1000 no longer fits the cache (1.5 times slower). A difference that expansion cannot
+carry (a field MuJoCo keeps as shared asset data, or ``MjModel.stat`` of a model with constraints,
+whose solver it scales) falls back to ``set_models``.
 
 As in :class:`twin.physics.MujocoPlant`:
 
@@ -28,11 +35,15 @@ As in :class:`twin.physics.MujocoPlant`:
   matrix (:func:`twin.analytic.inertia`), not MuJoCo's ``mj_mulM`` (which needs a forward pass per
   rollout per step); the two matrices agree to 8e-16 relative (off-diagonal below 1e-18);
 * the true acceleration (``Measurement.accel``) is computed only when the controller asks for it
-  (the learning law with ``accel_source = 'true'``), by one ``mj_forward`` per rollout.
+  (the learning law with ``accel_source = 'true'``), by ``Batch.forward`` (``mj_forward`` in each
+  rollout, under the inputs of the step just made).
 
 Sensors: the realism of a batch is shared by its rollouts (one noise seed, so every rollout sees the
-noise sequence its single run would see). A rollout whose voltages or state stop being finite (or
-that MuJoCo resets) is marked failed at that step and frozen; the others go on.
+noise sequence its single run would see). A rollout whose voltages or state stop being finite, whose
+MuJoCo warning counters rise (MuJoCo then resets it to the model's defaults, where the single plant
+raises :class:`twin.physics.MujocoWarningError`) or in which MuJoCo raises an error
+(:class:`mujoco.batch.SimulationError`, which keeps its state from before the call) is marked
+failed at that step and frozen at its last good state; the others go on.
 """
 
 from __future__ import annotations
@@ -44,6 +55,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import mujoco
+import mujoco.batch as mjbatch
 import numpy as np
 
 from controllers.learning import (INTERNAL_KEYS as LEARNING_KEYS, LawConstants, LearningConfig, LearningState,
@@ -61,10 +73,8 @@ from twin.units import deg
 
 PLANTS = ("mujoco", "analytic")
 CONTROLLERS = ("learning", "pid", "lqr")
-#: The rollout state in and out of ``mujoco.rollout`` (time, qpos, qvel, act, ...).
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
-#: The per-step inputs given to ``mujoco.rollout``: actuator controls (volts), then ``qfrc_applied``.
-CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_QFRC_APPLIED.value
+#: How :class:`MujocoBatchPlant` gives each rollout its parameters (module docstring).
+PER_ROLLOUT = ("fields", "models")
 
 
 # -- parameters of many rollouts -------------------------------------------------------------------
@@ -332,21 +342,39 @@ class AnalyticBatchPlant(_BatchPlant):
 
 
 class MujocoBatchPlant(_BatchPlant):
-    """The MuJoCo twin for ``n`` rollouts: one ``mujoco.rollout`` call per control step (module docstring).
+    """The MuJoCo twin for ``n`` rollouts on one :class:`mujoco.batch.Batch` (module docstring).
 
     Parameters
     ----------
     param_sets, control_period, physics_dt, disturbance, realism
-        As for the other batch plants.
+        As for the other batch plants; ``physics_dt`` becomes MuJoCo's time step (s).
     threads : int
-        Threads of MuJoCo's rollout pool (1: the calling thread). A sweep runs one batch per core
-        in processes and leaves this at 1.
+        Threads of the batch, the calling thread included (1: the calling thread alone). A sweep
+        runs one batch per core in processes and leaves this at 1.
+    per_rollout : {'fields', 'models'}
+        How the rollouts get their own parameters: ``fields`` expands the model fields in which
+        their compiled models differ (the fast way), ``models`` runs each rollout on its compiled
+        model (``Batch.set_models``). Both give the same bits.
+
+    Attributes
+    ----------
+    batch : mujoco.batch.Batch
+        The ``n`` simulations; row ``i`` of ``batch.state`` is rollout ``i``'s MuJoCo state.
+    models : list of mujoco.MjModel
+        The compiled model of each rollout (identical parameter sets share one).
+    per_rollout : str
+        What was used: ``fields``, ``models``, or ``shared`` when every rollout has the same model.
+    expanded : tuple of str
+        The model fields given per-rollout values (``Batch.expand`` names) with ``fields``.
     """
 
     name = "mujoco"
 
-    def __init__(self, param_sets, control_period=1e-3, physics_dt=None, disturbance=None, realism=None, threads=1):
+    def __init__(self, param_sets, control_period=1e-3, physics_dt=None, disturbance=None, realism=None, threads=1,
+                 per_rollout="fields"):
         super().__init__(param_sets, control_period, physics_dt, disturbance, realism)
+        if per_rollout not in PER_ROLLOUT:
+            raise ValueError(f"per_rollout must be one of {PER_ROLLOUT}, not {per_rollout!r}")
         cache: dict = {}
         self.models = []
         for p in self.param_sets:
@@ -357,89 +385,136 @@ class MujocoBatchPlant(_BatchPlant):
         m0 = self.models[0]
         self.axes = AxisMap.of(m0)
         self.threads = max(1, int(threads))
-        self._datas = [mujoco.MjData(m0) for _ in range(self.threads)]
-        from mujoco import rollout
-        self._pool = rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
-        nstate = mujoco.mj_stateSize(m0, STATE_SPEC)
-        self._qpos0 = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME.value)
-        self._qvel0 = self._qpos0 + m0.nq
-        self._S = np.zeros((self.n, nstate))
-        self._nu = m0.nu
-        self._C = np.zeros((self.n, self.n_substeps, m0.nu + m0.nv))
-        self._out = {k: np.zeros((self.n, k, nstate)) for k in {1, self.n_substeps}}
-        self._sens = {k: np.zeros((self.n, k, m0.nsensordata)) for k in {1, self.n_substeps}}
+        self.batch = b = mjbatch.Batch(m0, self.n, nthread=self.threads)
+        fields = None
+        if len(cache) == 1:
+            self.per_rollout = "shared"
+        elif per_rollout == "fields" and (fields := _differing_fields(self.models)) is not None:
+            for name, values in fields.items():
+                b.expand(name)[...] = values
+            self.per_rollout = "fields"
+        else:
+            b.set_models(self.models)
+            self.per_rollout = "models"
+        self.expanded = tuple(fields or ())
+        # Views of the state rows: writes are each simulation's state at its next call.
+        S = self._S = b.state
+        col = lambda view: (view.ctypes.data - S.ctypes.data) // S.itemsize  # noqa: E731
+        self._cols = np.concatenate([col(b.bind("qpos")) + self.axes.qpos, col(b.bind("qvel")) + self.axes.dof])
+        self._ctrl = b.bind("ctrl")  # actuator order (pitch_rotor, yaw_rotor) = (V_p, V_y)
+        self._qfrc = b.bind("qfrc_applied")
+        self._time = b.bind("time")
+        self._dof = self.axes.dof
+        self._warnings = b.warning  # (n, mjNWARNING, 2) live counters: [..., 1] is the count
+        self._no_warnings = bytes(self._warnings.nbytes)
+        self._raised = np.zeros(self.n, dtype=bool)
+        self._ids = None  # the rollouts a call steps: None for all, else the live ones (int32)
         self._t_expected = 0.0
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.close()
-            self._pool = None
-
-    def rollout_state(self) -> np.ndarray:
-        """MuJoCo's full physics state of every rollout now, shape ``(n, nstate)`` (a copy)."""
-        return self._S.copy()
-
-    def _xq(self, S):
-        qp, qv = self._qpos0, self._qvel0
-        return np.concatenate([S[:, qp + self.axes.qpos], S[:, qv + self.axes.dof]], axis=1)
+        """Release the batch (its state rows and threads)."""
+        self.batch = self._S = self._ctrl = self._qfrc = self._time = self._warnings = None
 
     def _set_state(self, x0):
-        d = self._datas[0]
-        row = np.zeros(self._S.shape[1])
-        for i, m in enumerate(self.models):
-            mujoco.mj_resetData(m, d)
-            d.qpos[self.axes.qpos] = x0[i, :2]
-            d.qvel[self.axes.dof] = x0[i, 2:]
-            mujoco.mj_getState(m, d, row, STATE_SPEC)
-            self._S[i] = row
+        self.batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE.value)  # the defaults: zero ctrl and forces
+        self._S[:, self._cols] = x0
+        self._warnings[...] = 0
+        self._raised[:] = False
+        self._ids = None
         self._t_expected = 0.0
-        self._C[:] = 0.0
 
     def _set_rows(self, rows, x):
         idx = np.flatnonzero(rows)
-        self._S[np.ix_(idx, self._qpos0 + self.axes.qpos)] = x[:, :2]
-        self._S[np.ix_(idx, self._qvel0 + self.axes.dof)] = x[:, 2:]
-        self._S[idx, 0] = self._t_expected
+        self._S[np.ix_(idx, self._cols)] = x
+        self._time[idx] = self._t_expected
+        live = np.flatnonzero(~self.failed).astype(np.int32)
+        self._ids = None if len(live) == self.n else live
 
     def _advance(self, volts, tau, n_steps):
-        C = self._C[:, :n_steps]
-        C[:, :, : self._nu] = volts[:, None, :]  # actuators (pitch_rotor, yaw_rotor) = (V_p, V_y)
-        C[:, :, self._nu + self.axes.dof] = tau[:, None, :]
-        out = self._out[n_steps]
-        self._pool.rollout(self.models, self._datas, self._S, np.ascontiguousarray(C), control_spec=CONTROL_SPEC,
-                           nstep=n_steps, state=out, sensordata=self._sens[n_steps], skip_checks=True)
-        self._S[:] = out[:, -1]
+        self._ctrl[...] = volts
+        self._qfrc[:, self._dof] = tau
+        try:
+            self.batch.step(self._ids, nstep=n_steps)
+        except mjbatch.SimulationError as e:  # those rollouts kept their state; the others ran on
+            self._raised[e.ids] = True
         self._t_expected += n_steps * self.physics_dt
 
     def _state(self):
-        return self._xq(self._S)
+        return self._S[:, self._cols]
 
     def _x_now(self):
-        return self._xq(self._S)
+        return self._S[:, self._cols]
 
     def _was_reset(self):
-        # MuJoCo resets a rollout whose state or acceleration blows up (a warning, time back to 0).
-        for d in self._datas:
-            d.warning.number[:] = 0
-        return np.abs(self._S[:, 0] - self._t_expected) > 0.5 * self.physics_dt
+        bad = self._raised.copy()
+        self._raised[:] = False
+        if self._warnings.tobytes() != self._no_warnings:  # any counter non-zero (cheaper than .any())
+            warned = self._warnings[..., 1].any(axis=1)
+            self._warnings[warned] = 0
+            bad |= warned
+        return bad
 
     def _accel(self):
-        d = self._datas[0]
-        out = np.empty((self.n, 2))
-        for i, m in enumerate(self.models):
-            mujoco.mj_setState(m, d, self._S[i], STATE_SPEC)
-            d.ctrl[:] = self._volts[i]
-            d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[self.axes.dof] = self._tau[i]
-            mujoco.mj_forward(m, d)
-            out[i] = d.qacc[self.axes.dof]
-        return out
+        # The acceleration at the current state under the inputs still held in ctrl / qfrc_applied.
+        qacc = self.batch.bind("qacc")  # bound before the call: a field bound after it reads zero until the next
+        try:
+            self.batch.forward()
+        except mjbatch.SimulationError as e:  # those rollouts fail at their next step
+            self._raised[e.ids] = True
+        return qacc[:, self._dof]
+
+
+def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
+    """MjModel array ``name``, or MjOption field ``opt.<name>`` as an array (Batch.expand's naming)."""
+    return np.asarray(getattr(model.opt, name[4:])) if name.startswith("opt.") else getattr(model, name)
+
+
+def _has_constraints(model: mujoco.MjModel) -> bool:
+    """Whether ``model`` can make constraints (limits, contacts, equalities, tendons, friction loss)."""
+    return bool(model.jnt_limited.any() or model.neq or model.ngeom or model.ntendon or model.nflex
+                or (model.dof_frictionloss > 0).any())
+
+
+def _differing_fields(models: Sequence[mujoco.MjModel]) -> dict[str, np.ndarray] | None:
+    """The model fields in which ``models`` differ, each as its per-rollout values ``(n, ...)``.
+
+    Every array of an ``MjModel`` and every ``MjOption`` field is compared across the distinct
+    models, so a batch with these fields expanded runs each rollout on exactly its own model.
+    Returns None if the models differ in something ``Batch.expand`` cannot carry: an array MuJoCo
+    shares as asset data, or ``stat`` (mean inertia and sizes) of a model that has constraints,
+    whose solver tolerance ``stat.meaninertia`` scales (models/aero.xml has none).
+    """
+    distinct = list({id(m): m for m in models}.values())
+    index = {id(m): i for i, m in enumerate(distinct)}
+    rows = np.array([index[id(m)] for m in models])
+    m0 = distinct[0]
+    names = [k for k in dir(m0) if not k.startswith("_") and isinstance(getattr(m0, k, None), np.ndarray)]
+    names += ["opt." + k for k in dir(m0.opt) if not k.startswith("_") and not callable(getattr(m0.opt, k))]
+    out = {}
+    for name in names:
+        ref = _model_field(m0, name)
+        if not isinstance(ref, np.ndarray) or ref.size == 0:
+            continue
+        values = np.stack([_model_field(m, name) for m in distinct])
+        raw = values.reshape(len(distinct), -1).view(np.uint8)  # bits: NaN equals NaN, -0 is not 0
+        if (raw == raw[0]).all():
+            continue
+        if name not in mjbatch.MODEL_FIELDS:
+            return None
+        out[name] = values[rows]
+    stats = [(s.meaninertia, s.meanmass, s.meansize, s.extent, tuple(s.center)) for s in (m.stat for m in distinct)]
+    if len(set(stats)) > 1 and any(_has_constraints(m) for m in distinct):
+        return None
+    return out
 
 
 def make_batch_plant(kind: str, param_sets: Sequence[ParamSet], *, control_period: float = 1e-3,
                      physics_dt: float | None = None, disturbance: Disturbance | None = None,
                      realism: Realism | None = None, threads: int = 1):
-    """A batch plant of ``kind`` (``mujoco`` or ``analytic``), one rollout per parameter set."""
+    """A batch plant of ``kind`` (``mujoco`` or ``analytic``), one rollout per parameter set.
+
+    ``threads`` is the MuJoCo batch's (:class:`MujocoBatchPlant`); the analytic batch runs on one.
+    """
     kw = dict(control_period=control_period, physics_dt=physics_dt, disturbance=disturbance, realism=realism)
     if kind == "analytic":
         return AnalyticBatchPlant(param_sets, **kw)

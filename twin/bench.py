@@ -20,8 +20,9 @@ the JSON (:func:`run_bench`), with the issue's targets:
     (``details.peer.max_abs_state_diff``).
 ``batch_efficiency`` (>= 0.7)
     Closed-loop batch throughput at n = 1000 (:func:`twin.batch.run_batch`, MuJoCo, learning) over
-    bare batch stepping of the same models (one ``mujoco.rollout`` call of all the steps with the
-    controls held), both on one thread.
+    bare stepping of the same engine: the plant's own ``mujoco.batch.Batch`` (same models, same
+    threads) stepped one control period per ``step()`` call in a loop with nothing else, controls
+    held at zero; both on one thread.
 ``batch_rollout_seconds_per_s``
     Simulated rollout-seconds per wall second of the closed-loop batch for n = 1, 100, 1000.
 ``controller_update_us``
@@ -238,42 +239,55 @@ def peer(seconds: float, repeats: int) -> dict:
 
 
 # -- the batch ---------------------------------------------------------------------------------------
-def batch(steps_by_n: dict[int, int]) -> dict:
-    """Closed-loop batch throughput for each n, and the bare rollout stepping of the same models at the largest."""
-    from mujoco import rollout
+def batch(steps_by_n: dict[int, int], repeats: int = 1) -> dict:
+    """Closed-loop batch throughput for each n, and bare stepping of the same batch at the largest.
 
-    from twin.batch import CONTROL_SPEC, STATE_SPEC, make_batch_controller, make_batch_plant, run_batch
+    Parameters
+    ----------
+    steps_by_n : dict
+        Control steps (1 ms each) to run for each batch size n.
+    repeats : int
+        Interleaved repeats of each measurement; the best (shortest) counts.
+
+    Returns
+    -------
+    dict
+        ``per_n[str(n)]``: steps, closed-loop wall time (s), rollout-seconds per second and us per
+        rollout-step; at the largest n also the bare stepping's time and us per rollout-step (the
+        plant's :class:`mujoco.batch.Batch` stepped ``n_substeps`` physics steps per call, one call
+        per control period, nothing else). ``batch_efficiency`` = bare time / closed-loop time.
+    """
+    from twin.batch import make_batch_controller, make_batch_plant, run_batch
 
     sc, truth, belief = _case1()
     out = {"per_n": {}}
+    largest = max(steps_by_n)
     for n, steps in steps_by_n.items():
         seconds = steps * sc.control_period
         plant = make_batch_plant("mujoco", [truth] * n, control_period=sc.control_period, disturbance=sc.disturbance,
                                  realism=sc.realism)
         ctrl = make_batch_controller("learning", belief, sc.control_period, n, learning=sc.learning)
+        closed = bare = math.inf
         try:
-            plant.reset(sc.initial_state)
-            state0 = plant.rollout_state()
-            res = run_batch(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state)
-            entry = {"steps": steps, "wall_s": res.wall_time_s, "rollout_seconds_per_s": n * seconds / res.wall_time_s,
-                     "us_per_rollout_step": res.wall_time_s / (n * steps) * 1e6}
-            models = plant.models
+            for _ in range(max(1, repeats)):
+                res = run_batch(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state)
+                closed = min(closed, res.wall_time_s)
+                if n == largest:
+                    plant.reset(sc.initial_state)  # controls and disturbance torque zero
+                    step, nstep = plant.batch.step, plant.n_substeps
+                    start = time.perf_counter()
+                    for _ in range(steps):
+                        step(nstep=nstep)
+                    bare = min(bare, time.perf_counter() - start)
+            engine = {"engine": "mujoco.batch", "per_rollout": plant.per_rollout, "threads": plant.threads}
         finally:
             plant.close()
-        if n == max(steps_by_n):
-            m0 = models[0]
-            nstate = mujoco.mj_stateSize(m0, STATE_SPEC)
-            control_seq = np.zeros((n, steps, m0.nu + m0.nv))
-            states = np.empty((n, steps, nstate))
-            sens = np.empty((n, steps, m0.nsensordata))
-            with rollout.Rollout(nthread=0) as pool:
-                start = time.perf_counter()
-                pool.rollout(models, [mujoco.MjData(m0)], state0, control_seq, control_spec=CONTROL_SPEC, nstep=steps,
-                             state=states, sensordata=sens, skip_checks=True)
-                bare = time.perf_counter() - start
-            entry["bare_rollout_s"] = bare
+        entry = {"steps": steps, "wall_s": closed, "rollout_seconds_per_s": n * seconds / closed,
+                 "us_per_rollout_step": closed / (n * steps) * 1e6, **engine}
+        if n == largest:
+            entry["bare_s"] = bare
             entry["bare_us_per_rollout_step"] = bare / (n * steps) * 1e6
-            out["batch_efficiency"] = bare / res.wall_time_s
+            out["batch_efficiency"] = bare / closed
             out["efficiency_n"] = n
         out["per_n"][str(n)] = entry
     return out
@@ -397,8 +411,8 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     out["peer_speedup"] = p["peer_speedup"]
 
     steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
-    say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo")
-    b = batch(steps_by_n)
+    say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
+    b = batch(steps_by_n, repeats)
     details["batch"] = b
     out["batch_efficiency"] = b["batch_efficiency"]
     out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
