@@ -6,8 +6,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
 
 ``single_run_ratio`` (<= 1.5)
     A 60-s Case I run (MuJoCo twin, learning controller, paper set, no logging: :func:`run_loop`
-    from call to return) over a bare ``mj_step`` loop of the same compiled model for the same
-    number of steps.
+    from call to return, with its default engine, the compiled loop where it builds, as ``aero-twin
+    run`` has it) over a bare ``mj_step`` loop in Python of the same compiled model for the same
+    number of steps. Beside it in ``details.single_run``: the same run on the Python loop
+    (``python_loop_ratio``) and the steps as one ``mj_step(m, d, nstep)`` call, MuJoCo's own C loop
+    (``ratio_to_mujoco_c_loop``), so the figure can be read against both limits.
 ``logging_overhead`` (<= 0.5)
     The same run with a full-rate MCAP log (:class:`twin.log.McapRecorder`, closing included):
     ``(with - without) / without``.
@@ -83,8 +86,12 @@ def _case1():
     return sc, paramsets.load(sc.params), paramsets.load(sc.controller_params)
 
 
-def _loop_time(plant_kind: str, seconds: float, recorders=()) -> tuple[float, object]:
-    """Wall seconds of :func:`run_loop` (call to return) for Case I with the learning controller."""
+def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto") -> tuple[float, object]:
+    """Wall seconds of :func:`run_loop` (call to return) for Case I with the learning controller.
+
+    ``engine`` as in :func:`run_loop`; ``auto``, what ``aero-twin run`` uses, is the compiled loop
+    wherever it can be built (the loop's ``loop_engine`` metadata says which ran).
+    """
     from twin.experiment import controller_for
     from twin.loop import run_loop
     from twin.plants import make_plant
@@ -97,7 +104,8 @@ def _loop_time(plant_kind: str, seconds: float, recorders=()) -> tuple[float, ob
         ctrl = controller_for(sc, "learning", belief, sc.control_period)
     try:
         start = time.perf_counter()
-        res = run_loop(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state, recorders=recorders)
+        res = run_loop(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state, recorders=recorders,
+                       engine=engine)
         return time.perf_counter() - start, res
     finally:
         plant.close()
@@ -118,25 +126,45 @@ def _bare_mj_step(seconds: float) -> float:
     return time.perf_counter() - start
 
 
+def _bare_mj_step_in_c(seconds: float) -> float:
+    """Wall seconds of the same steps as one ``mj_step(model, data, nstep)`` call: MuJoCo's own C loop,
+    the physics with no Python at all between steps (a detail beside the issue's Python-loop baseline)."""
+    from twin.physics import dynamics_model
+
+    _, truth, _ = _case1()
+    model = dynamics_model(truth, 1e-3)
+    data = mujoco.MjData(model)
+    steps = int(round(seconds / 1e-3))
+    start = time.perf_counter()
+    mujoco.mj_step(model, data, steps)
+    return time.perf_counter() - start
+
+
 def single_run(seconds: float, repeats: int) -> dict:
     """``single_run_ratio`` and ``logging_overhead``: bare loop, run, logged run, interleaved."""
     from twin.experiment import mcap_log
 
     _, truth, _ = _case1()
-    bare, plain, logged = [], [], []
+    bare, bare_c, plain, logged, python = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         for _ in range(repeats):
             bare.append(_bare_mj_step(seconds))
-            plain.append(_loop_time("mujoco", seconds)[0])
+            bare_c.append(_bare_mj_step_in_c(seconds))
+            wall, res = _loop_time("mujoco", seconds)
+            plain.append(wall)
             logged.append(_loop_time("mujoco", seconds, mcap_log(path)(truth))[0])  # as `run` logs
+            python.append(_loop_time("mujoco", seconds, engine="python")[0])
         size = path.stat().st_size
-    b, p, g = min(bare), min(plain), min(logged)
+    b, c, p, g, py = min(bare), min(bare_c), min(plain), min(logged), min(python)
     steps = int(round(seconds / 1e-3))
-    return {"seconds": seconds, "steps": steps, "bare_mj_step_s": b, "run_s": p, "logged_run_s": g,
-            "bare_us_per_step": b / steps * 1e6, "run_us_per_step": p / steps * 1e6,
-            "logged_us_per_step": g / steps * 1e6, "log_bytes": size,
-            "single_run_ratio": p / b, "logging_overhead": (g - p) / p}
+    us = steps / 1e6
+    return {"seconds": seconds, "steps": steps, "engine": res.recording.meta["loop_engine"],
+            "bare_mj_step_s": b, "bare_mj_step_in_c_s": c, "run_s": p, "logged_run_s": g, "python_loop_run_s": py,
+            "bare_us_per_step": b / us, "bare_in_c_us_per_step": c / us, "run_us_per_step": p / us,
+            "logged_us_per_step": g / us, "python_loop_us_per_step": py / us, "log_bytes": size,
+            "single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b,
+            "logging_overhead": (g - p) / p}
 
 
 # -- the python-control peer -------------------------------------------------------------------------
@@ -222,20 +250,23 @@ def peer(seconds: float, repeats: int) -> dict:
     x0 = np.concatenate([sc.initial_state, [cfg.pitch.k1_0, cfg.yaw.k1_0, cfg.pitch.k2_0, cfg.yaw.k2_0,
                                             cfg.pitch.d_hat_0, cfg.yaw.d_hat_0], np.zeros(5)])
     sys = peer_system(sc, truth, belief)
-    peer_s, own_s = [], []
+    peer_s, own_s, python_s = [], [], []
     for _ in range(repeats):
         start = time.perf_counter()
         resp = control.input_output_response(sys, T, U, x0, return_states=True)
         peer_s.append(time.perf_counter() - start)
         wall, res = _loop_time("analytic", seconds)
         own_s.append(wall)
+        python_s.append(_loop_time("analytic", seconds, engine="python")[0])
     rec = res.recording
     own = np.stack([rec["theta"], rec["psi"], rec["theta_dot"], rec["psi_dot"]])
     diff = float(np.max(np.abs(resp.states[0:4, :steps] - own[:, :steps])))
-    a, b = min(peer_s), min(own_s)
-    return {"seconds": seconds, "steps": steps, "peer_s": a, "project_analytic_s": b,
+    a, b, py = min(peer_s), min(own_s), min(python_s)
+    return {"seconds": seconds, "steps": steps, "engine": rec.meta["loop_engine"], "peer_s": a,
+            "project_analytic_s": b, "project_python_loop_s": py,
             "peer_us_per_step": a / steps * 1e6, "project_us_per_step": b / steps * 1e6,
-            "max_abs_state_diff": diff, "peer_speedup": a / b}
+            "project_python_loop_us_per_step": py / steps * 1e6,
+            "max_abs_state_diff": diff, "peer_speedup": a / b, "peer_speedup_over_python_loop": a / py}
 
 
 # -- the batch ---------------------------------------------------------------------------------------

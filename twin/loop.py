@@ -119,6 +119,14 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     names = channels(controller)
     compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
     meta["loop_engine"] = "compiled" if compiled is not None else "python"
+    if compiled is not None:
+        # A recorder that writes in the loop's thread (the MCAP log of a simulated run) does so to
+        # spare the Python loop a GIL convoy with its writer thread. The compiled loop holds no GIL
+        # during a block, so there the writer thread encodes and compresses on another core while
+        # the loop runs: +4-6 % of a 30-s Case I run instead of +24-39 % (docs/logs.md).
+        for r in recorders:
+            if getattr(r, "writes_in_loop", None) is True:
+                r.writes_in_loop = False
     for r in all_rec:
         r.begin(names, meta)
     completed = False

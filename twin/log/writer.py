@@ -20,6 +20,8 @@ a file. Who writes the chunks is a choice (``writes_in_loop``):
   on MuJoCo with the Python loop: +15-17 us a step with the thread, +4-6 us written in the loop,
   before the encoding of docs/logs.md's 2026-12-15 figures). A watchdog thread still
   writes what waits when the loop stops recording (a stall), so the SIGKILL bound holds either way.
+  The compiled loop (:mod:`twin.kernel`) holds no GIL while it computes a block, so
+  :func:`twin.loop.run_loop` gives it the writer thread instead, which then works on another core.
 
 What the file holds (docs/logs.md has the full list):
 
