@@ -186,3 +186,33 @@ def test_cli_refusals_are_one_sentence_and_exit_2(argv, says, tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert says in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0
+
+
+@pytest.mark.parametrize("plant, controller", [("mujoco", "learning"), ("mujoco", "pid"), ("analytic", "lqr")])
+def test_the_batch_and_the_compiled_single_runs_give_the_same_figures(plant, controller):
+    """The two ways of running a chunk (twin.sweep.run_job): one batch, or one compiled run per draw."""
+    sc = scenarios.load("case1")
+    runs = {engine: run_sweep(sc, controller, VARY, 5, seed=3, plant=plant, params="quanser", controller_params="paper",
+                              duration=1.2, workers=1, engine=engine) for engine in ("batch", "compiled")}
+    assert runs["batch"].summary["engine"] == "batch" and runs["compiled"].summary["engine"] == "compiled"
+    a, b = runs["batch"].metrics, runs["compiled"].metrics
+    assert sorted(a) == sorted(b)
+    for k in a:
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-9, atol=1e-12, err_msg=k)
+    for k in runs["batch"].nominal:
+        assert runs["compiled"].nominal[k] == pytest.approx(runs["batch"].nominal[k], rel=1e-9, abs=1e-12, nan_ok=True)
+
+
+def test_a_diverging_draw_fails_alike_on_both_engines():
+    sc = scenarios.load("case1").replace(initial_state=(0.0, 0.0, 0.0, 1e200))
+    runs = {engine: run_sweep(sc, "lqr", VARY, 3, seed=1, plant="mujoco", duration=0.2, workers=1, engine=engine)
+            for engine in ("batch", "compiled")}
+    a, b = runs["batch"].metrics, runs["compiled"].metrics
+    assert np.all(a["failed"] == 1) and np.all(b["failed"] == 1)
+    for k in a:
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-9, atol=1e-12, err_msg=k)
+
+
+def test_an_unknown_sweep_engine_is_refused():
+    with pytest.raises(UserError, match="unknown sweep engine 'gpu'"):
+        run_sweep(scenarios.load("case1"), "lqr", VARY, 2, seed=1, engine="gpu")

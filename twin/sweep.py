@@ -4,8 +4,10 @@
 takes ``Jp`` uniformly in ``[0.8, 1.2]`` times its nominal value, independently of the others),
 while the controller keeps believing its own set, unchanged: the question the paper's "robust to
 variation in system parameters" raises. Every draw is one rollout of the batch engine
-(:mod:`twin.batch`), so each row of the table is the run ``aero-twin run`` would make with that
-draw's parameters.
+(:mod:`twin.batch`, ``--engine batch``) or one compiled single run (:mod:`twin.kernel`,
+``--engine compiled``, the default where the compiled loop builds: faster on both plants, see
+docs/performance.md §3); either way each row of the table is the run ``aero-twin run`` would
+make with that draw's parameters.
 
 Draws are made in the parent process from ``--seed`` (column by column, in the order the
 ``--vary`` options are given), so the table does not depend on the executor or the number of
@@ -42,6 +44,9 @@ from twin.params import FIELDS, UNITS, ParamSet
 from twin.scenarios import Scenario
 
 EXECUTORS = ("local", "ray")
+#: How each chunk of draws runs: the batch engine (:mod:`twin.batch`, mujoco.batch), or one compiled
+#: single run per draw (:mod:`twin.kernel`); ``auto`` takes the compiled loop where it builds.
+ENGINES = ("auto", "batch", "compiled")
 #: Figures written per draw, in column order, after the varied parameters.
 FIGURES = ("rms_error_deg_total", "rms_error_deg_pitch", "rms_error_deg_yaw", "max_abs_error_deg_pitch",
            "max_abs_error_deg_yaw", "max_abs_voltage_pitch", "max_abs_voltage_yaw", "saturation_fraction",
@@ -149,10 +154,19 @@ class Job:
     plant: str
     belief: ParamSet
     duration: float
+    engine: str = "batch"
 
 
 def run_job(job: Job) -> tuple[tuple, dict]:
-    """Run one chunk; returns ``(indices, metrics)`` with the metrics of :func:`twin.batch.run_batch`."""
+    """Run one chunk; returns ``(indices, metrics)`` with the metrics of :func:`twin.batch.run_batch`.
+
+    ``job.engine`` ``batch``: the chunk is one batch of :mod:`twin.batch`. ``compiled``: each draw is
+    a single run of :func:`twin.loop.run_loop` (the compiled loop where the worker can build it,
+    else the Python one) and its figures are computed from its recording by :func:`run_metrics`,
+    with the batch's definitions; the two agree to round-off (``tests/test_sweep.py``).
+    """
+    if job.engine == "compiled":
+        return job.indices, _single_runs(job)
     # imported here, not at the top: the batch engine imports mujoco, which must not happen when the
     # CLI starts (a bad MUJOCO_GL would then crash every command, not just a render)
     from twin.batch import make_batch_controller, make_batch_plant, run_batch
@@ -170,6 +184,90 @@ def run_job(job: Job) -> tuple[tuple, dict]:
     m = res.metrics
     m["rms_error_deg_total"] = np.hypot(m["rms_error_deg_pitch"], m["rms_error_deg_yaw"])
     return job.indices, m
+
+
+def _single_runs(job: Job) -> dict:
+    """The figures of each draw of ``job``, one compiled single run each, stacked as the batch's."""
+    from controllers.factory import make_controller
+    from twin.loop import run_loop
+    from twin.physics import MujocoWarningError
+    from twin.plants import make_plant
+    from twin.recording import MemoryRecorder
+    sc = job.scenario
+    per_draw = []
+    for p in job.sets:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            plant = make_plant(job.plant, p, control_period=sc.control_period, disturbance=sc.disturbance,
+                               realism=sc.realism)
+            ctrl = make_controller(job.controller, job.belief, sc.control_period, learning=sc.learning)
+        memory = MemoryRecorder()     # keeps the rows before a failure, which run_loop then raises
+        failed = False
+        try:
+            run_loop(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state, recorders=[memory])
+        except (MujocoWarningError, ValueError):
+            failed = True             # a diverging draw, as the batch marks one: figures of what ran
+        finally:
+            plant.close()
+        keys = list(ctrl.internals())
+        per_draw.append(run_metrics(memory.recording, int(round(job.duration / sc.control_period)),
+                                    sc.control_period, failed, plant.v_max, keys))
+    return {k: np.array([m[k] for m in per_draw]) for k in per_draw[0]}
+
+
+def run_metrics(recording, steps: int, control_period: float, failed: bool, v_max: float, internal_keys) -> dict:
+    """A single run's figures with the definitions of :func:`twin.batch.run_batch` (floats).
+
+    Parameters
+    ----------
+    recording : twin.recording.Recording
+        The rows that ran (all ``steps`` of them, or those before the failure).
+    steps : int
+        Control steps the run was asked for (the RMS is over the second half of them).
+    control_period : float
+        s; a failed run's ``fail_time_s`` is the time of its first missing row.
+    failed : bool
+        The run stopped at the step after its last row (non-finite voltages, a MuJoCo failure).
+    v_max : float
+        The plant's voltage limit, V (saturation: ``|v_cmd| >= v_max (1 - 1e-12)``).
+    internal_keys : sequence of str
+        The controller's internals, reported as ``final_<key>`` (the last row's; NaN without rows).
+    """
+    from twin.units import deg
+    rows = recording.data.shape[0]
+
+    def pair(a, b):   # (rows, 2); a run that failed in its reset has no channels at all
+        return np.stack([recording[a], recording[b]], axis=1) if rows else np.zeros((0, 2))
+    err, volts, v_cmd = pair("err_theta", "err_psi"), pair("v_p", "v_y"), pair("v_cmd_p", "v_cmd_y")
+    half = steps // 2
+    second = err[half:]
+    rms = np.sqrt(np.sum(second * second, axis=0) / (steps - half)) if not failed else np.full(2, np.nan)
+    max_err = np.max(np.abs(err), axis=0, initial=0.0)
+    max_v = np.max(np.abs(volts), axis=0, initial=0.0)
+    sat = np.count_nonzero(np.any(np.abs(v_cmd) >= v_max * (1 - 1e-12), axis=1)) / steps if not failed else math.nan
+    out = {"rms_error_deg_pitch": float(deg(rms[0])), "rms_error_deg_yaw": float(deg(rms[1])),
+           "max_abs_error_deg_pitch": float(deg(max_err[0])), "max_abs_error_deg_yaw": float(deg(max_err[1])),
+           "max_abs_voltage_pitch": float(max_v[0]), "max_abs_voltage_yaw": float(max_v[1]),
+           "saturation_fraction": float(sat), "failed": float(failed),
+           "fail_time_s": rows * control_period if failed else math.nan}
+    for key in internal_keys:
+        out["final_" + key] = float(recording["ctrl." + key][-1]) if rows else math.nan
+    out["rms_error_deg_total"] = float(np.hypot(out["rms_error_deg_pitch"], out["rms_error_deg_yaw"]))
+    return out
+
+
+def resolve_engine(engine: str) -> str:
+    """``batch`` or ``compiled`` for the sweep's ``engine`` (``auto``: compiled where the kernel builds)."""
+    if engine not in ENGINES:
+        raise UserError(f"unknown sweep engine '{engine}' (choose from {', '.join(ENGINES)}).")
+    if engine != "auto":
+        return engine
+    from twin.kernel import KernelUnavailable, load
+    try:
+        load()
+    except KernelUnavailable:
+        return "batch"
+    return "compiled"
 
 
 def chunks(n: int, workers: int) -> list[range]:
@@ -252,7 +350,8 @@ class SweepResult:
 def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int, seed: int, *,
               plant: str = "mujoco", params: str | None = None, controller_params: str | None = None,
               duration: float | None = None, executor: str = "local", workers: int | None = None,
-              ray_address: str | None = None, progress: Callable[[float, str], None] | None = None) -> SweepResult:
+              ray_address: str | None = None, progress: Callable[[float, str], None] | None = None,
+              engine: str = "auto") -> SweepResult:
     """Run ``n`` draws of the true parameters through ``sc`` with ``controller``.
 
     Parameters
@@ -276,6 +375,10 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
         Address of the Ray cluster for ``ray``.
     progress : callable, optional
         ``progress(draws_done, note)``.
+    engine : {'auto', 'batch', 'compiled'}
+        How each chunk runs (:func:`run_job`): ``auto`` is ``compiled`` where the compiled loop
+        builds (faster on both plants, docs/performance.md §3), else ``batch``. The figures agree to
+        round-off either way.
 
     Raises
     ------
@@ -293,6 +396,7 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}.")
+    engine = resolve_engine(engine)
     nominal = paramsets.load(params or sc.params)
     belief = paramsets.load(controller_params or sc.controller_params)
     duration = float(duration or sc.duration_s)
@@ -301,7 +405,7 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     parts = chunks(n, workers)
     # The nominal set rides along as one more rollout of the first chunk (index -1).
     jobs = [Job((-1,) * (j == 0) + tuple(r), (nominal,) * (j == 0) + tuple(sets[i] for i in r), sc, controller,
-                plant, belief, duration) for j, r in enumerate(parts)]
+                plant, belief, duration, engine) for j, r in enumerate(parts)]
     metrics: dict = {}
     nominal_metrics: dict = {}
     count = [0]
@@ -326,6 +430,7 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     summary = summarize_sweep(sc, controller, plant, nominal, belief, variations, values, metrics, nominal_metrics,
                               n=n, seed=seed, duration=duration, executor=executor,
                               workers=workers if executor == "local" else None, wall=wall)
+    summary["engine"] = engine
     return SweepResult(values, metrics, nominal_metrics, summary)
 
 

@@ -10,7 +10,7 @@ from twin.experiment import out_dir
 from twin.plants import KINDS as PLANTS
 from twin.errors import UserError
 from twin.progress import Progress
-from twin.sweep import EXECUTORS, parse_vary, run_sweep, write_outputs
+from twin.sweep import ENGINES, EXECUTORS, parse_vary, run_sweep, write_outputs
 
 
 def register(sub) -> None:
@@ -47,6 +47,10 @@ def register(sub) -> None:
                    help="seconds per draw (default: the scenario's)")
     p.add_argument("--executor", default="local", choices=EXECUTORS,
                    help="local: a process per core; ray: tasks on a Ray cluster (extra 'ray') (default: %(default)s)")
+    p.add_argument("--engine", default="auto", choices=ENGINES,
+                   help="how each chunk of draws runs: batch (the batch engine on mujoco.batch), compiled (one "
+                        "compiled single run per draw), or auto: compiled where the compiled loop builds, the "
+                        "faster here; the figures agree to round-off (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="processes of the local executor (default: all cores)")
     p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
@@ -69,7 +73,8 @@ def main(args) -> int:
     try:
         res = run_sweep(sc, args.controller, variations, args.n, args.seed, plant=args.plant, params=args.params,
                         controller_params=args.controller_params, duration=args.duration, executor=args.executor,
-                        workers=args.workers, ray_address=args.ray_address, progress=bar.update)
+                        workers=args.workers, ray_address=args.ray_address, progress=bar.update,
+                        engine=args.engine)
     finally:
         bar.close()
     files = write_outputs(res, sc, args.controller, args.plant, variations, args.out, params=args.params,
