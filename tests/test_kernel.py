@@ -153,6 +153,15 @@ def test_the_pid_integral_is_left_as_the_python_loop_leaves_it():
     np.testing.assert_array_equal(ca._integ, cb._integ)
 
 
+def test_the_c_row_layout_is_the_loops():
+    from twin.kernel.loop import ROW_BASE, _V_CMD
+    from twin.loop import BASE_CHANNELS
+    assert ROW_BASE == len(BASE_CHANNELS)
+    assert list(BASE_CHANNELS[_V_CMD]) == ["v_cmd_p", "v_cmd_y"]
+    src = (ROOT / "twin" / "kernel" / "closed_loop.c").read_text()
+    assert f"double* internals = row + {ROW_BASE};" in src
+
+
 def test_recorders_without_a_block_method_get_every_row():
     class RowsOnly:
         def begin(self, channels, meta):

@@ -85,6 +85,10 @@ class _State(ctypes.Structure):
 
 
 _CONTROLLERS = {"learning": 0, "pid": 1, "lqr": 2}
+#: Columns of the row before the controller's internals: ``len(twin.loop.BASE_CHANNELS)``, the
+#: layout ``aero_run`` writes (``tests/test_kernel.py`` holds the two equal).
+ROW_BASE = 23
+_V_CMD = slice(17, 19)     # v_cmd_p, v_cmd_y in the row
 _REF_KINDS = {"constant": 0, "sin": 1, "cos": 2}
 _ERR_VOLTS, _ERR_WARNING, _ERR_STATE = 1, 2, 3
 
@@ -187,7 +191,7 @@ class CompiledLoop:
         c.controller = _kind(controller, _CONTROLLER_CLASSES)
         if signal is not None:
             c.excited = 1
-            c.exc_col = 23 + len(controller.internals()) if c.controller != 3 else 23
+            c.exc_col = ROW_BASE + (len(controller.internals()) if c.controller != 3 else 0)
         if kind == 1:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
             c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
@@ -319,8 +323,8 @@ class CompiledLoop:
                 setattr(st, f, arr(getattr(s, f)[:]))
             st.primed = bool(s.primed)
             if last_row is not None:
-                i = last_row[23:].tolist()
-                ctrl._last = StepResult(arr(last_row[17:19]), arr(s.u[:]), arr((i[0], i[2])), arr((i[1], i[3])),
+                i = last_row[ROW_BASE:].tolist()
+                ctrl._last = StepResult(arr(last_row[_V_CMD]), arr(s.u[:]), arr((i[0], i[2])), arr((i[1], i[3])),
                                         arr((i[4], i[5])), arr((i[6], i[7])), arr((i[8], i[9])))
         elif self._cfg.controller == 1:
             ctrl._integ = arr(s.integ[:])
