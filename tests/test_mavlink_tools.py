@@ -108,16 +108,9 @@ def test_mavproxy_unchanged_sees_the_vehicle_shows_sets_and_refuses_parameters(t
                            bufsize=1, cwd=tmp_path)
     seen = []
 
-    def until(pattern, timeout=60.0, retype=None):
-        # retype: a command typed again every 5 s until the pattern shows. Seen once in a full run on
-        # a loaded machine: no answer in 60 s to a single 'status ATTITUDE' typed while MAVProxy was
-        # still retrying the refused parameter set; why it was lost was not found.
+    def until(pattern, timeout=60.0):
         end = time.monotonic() + timeout
-        again = time.monotonic() + 5.0
         while time.monotonic() < end:
-            if retype is not None and time.monotonic() > again:
-                type_in(retype)
-                again = time.monotonic() + 5.0
             if select.select([gcs.stdout], [], [], 0.5)[0]:
                 line = gcs.stdout.readline()
                 seen.append(line)
@@ -144,7 +137,7 @@ def test_mavproxy_unchanged_sees_the_vehicle_shows_sets_and_refuses_parameters(t
         type_in("param show VOLT_MAX")
         assert float(until(r"^\S*\s*VOLT_MAX\s+([\d.]+)").group(1)) == 24.0  # the old value stands
         type_in("status ATTITUDE")
-        until(r"ATTITUDE \{time_boot_ms", retype="status ATTITUDE")
+        until(r"ATTITUDE \{time_boot_ms")
     finally:
         if gcs.poll() is None:
             type_in("exit")

@@ -351,6 +351,20 @@ def test_ground_station_sees_the_vehicle_and_the_controller_and_tunes_it():
                 ch.close()
 
 
+def test_a_ground_station_joining_an_idle_lockstep_vehicle_sees_its_attitude():
+    """Nobody steps the vehicle, so nothing is published per step; the attitude still comes once a
+    second with the heartbeat, for a ground station that connects late (MAVProxy's 'status')."""
+    with vehicle_thread(gcs_url="tcpin:127.0.0.1:0") as (veh, port):
+        time.sleep(0.3)                      # its start-up publish has gone out to nobody
+        tcp_port = veh.gcs[0].link.address[1]
+        gcs = open_channel(f"tcp:127.0.0.1:{tcp_port}", "gcs", 255, 190)
+        try:
+            att = await_message(gcs, "ATTITUDE", timeout=3.0)
+            assert att.pitch == 0.0 and att.yaw == 0.0 and veh.step_index == 0
+        finally:
+            gcs.close()
+
+
 def test_a_ground_station_over_tcp():
     with vehicle_thread(gcs_url="tcpin:127.0.0.1:0") as (veh, port):
         tcp_port = veh.gcs[0].link.address[1]

@@ -496,6 +496,15 @@ class Vehicle:
                 self._load_permille = 1000.0 * min(1.0, self._busy_s / span)
             self._busy_since, self._busy_s = now, 0.0
             self.broadcast(self.heartbeat_message(), self.sys_status_message(), *self._timing_messages(now))
+            if self.mode == "lockstep" and self.gcs and self.measurement is not None:
+                # A lockstep vehicle publishes only when it steps; a ground station that connects
+                # while no controller steps it (paused, or not yet started) would otherwise never
+                # see where the beam is. Once a second, with the heartbeat, it gets the attitude.
+                m = self.measurement
+                att = P.attitude_message(self._time_boot_ms(), m)
+                act = P.actuator_message(self.stamp, m.volts if m.volts is not None else np.zeros(2))
+                for ch in self.gcs:
+                    ch.send(att, act)
 
     def _timing_messages(self, now: float) -> list:
         """NAMED_VALUE_FLOAT LAT_P50 / LAT_P99 / LATE_P99 (ms) over the last second (realtime only)."""
