@@ -1,4 +1,4 @@
-"""Shared fixtures: the repository root, the CLI as a real subprocess."""
+"""Shared fixtures: the repository root, the CLI as a real subprocess, a SIGKILLed logging child."""
 
 from __future__ import annotations
 
@@ -28,6 +28,37 @@ def run_cli(*args, timeout=300, cwd=None, env=None):
         e.update(env)
     return subprocess.run([sys.executable, "-m", "twin", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, cwd=cwd or ROOT, env=e)
+
+
+def sigkill_logging_child(tmp_path: Path, source: str, mode: str, after_s: float = 2.5):
+    """Run ``source`` (a Python program that logs to ``argv[1]`` in recorder mode ``argv[2]`` and prints
+    ``ready``) for ``after_s`` seconds, SIGKILL it, recover its log; returns (recording, kill time).
+
+    The kill time is ``time.time()`` just before the signal, to compare with the rows' wall clock.
+    """
+    import signal
+    import time
+
+    from twin.log import read_recording, recover
+    path = tmp_path / "killed.mcap"
+    script = tmp_path / "child.py"
+    script.write_text(source)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, str(script), str(path), mode], stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=env)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(after_s)
+        killed_at = time.time()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    fixed = tmp_path / "fixed.mcap"
+    recover(path, fixed)
+    return read_recording(fixed), killed_at
 
 
 @pytest.fixture

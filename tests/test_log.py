@@ -7,7 +7,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import textwrap
@@ -26,6 +25,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message, MessageIndex
 from mcap.stream_reader import StreamReader
 
+from conftest import sigkill_logging_child
 from twin.errors import UserError
 from twin.log import McapRecorder, read_log, read_recording, recover
 from twin.log.reader import chunk_records, decompress
@@ -368,25 +368,7 @@ CHILD = textwrap.dedent("""
 
 @pytest.mark.parametrize("mode", ["writer-thread", "in-loop"])
 def test_a_sigkilled_run_keeps_all_but_its_last_second(tmp_path, mode):
-    path = tmp_path / "killed.mcap"
-    script = tmp_path / "child.py"
-    script.write_text(CHILD)
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, str(script), str(path), mode], stdout=subprocess.PIPE, text=True,
-                            cwd=ROOT, env=env)
-    try:
-        assert proc.stdout.readline().strip() == "ready"
-        time.sleep(2.5)
-        killed_at = time.time()
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == -signal.SIGKILL
-    fixed = tmp_path / "fixed.mcap"
-    recover(path, fixed)
-    rec = read_recording(fixed)
+    rec, killed_at = sigkill_logging_child(tmp_path, CHILD, mode)
     n = rec.data.shape[0]
     assert n > 0
     assert np.array_equal(rec["t"], np.arange(n) * 1e-3)  # every step from the first, none missing
