@@ -106,38 +106,55 @@ def test_mavproxy_unchanged_sees_the_vehicle_shows_sets_and_refuses_parameters(t
     gcs = subprocess.Popen([sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{gcs_port}"],
                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                            bufsize=1, cwd=tmp_path)
-    seen = []
-
-    def until(pattern, timeout=60.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if select.select([gcs.stdout], [], [], 0.5)[0]:
-                line = gcs.stdout.readline()
-                seen.append(line)
-                m = re.search(pattern, line)
-                if m:
-                    return m
-        raise AssertionError(f"MAVProxy never printed /{pattern}/; its output:\n{''.join(seen)[-3000:]}")
+    out = {"text": "", "pos": 0}
 
     def type_in(command):
         gcs.stdin.write(command + "\n")
         gcs.stdin.flush()
 
+    def until(pattern, timeout=60.0, retype=None):
+        # MAVProxy's output is read as it comes (os.read, not readline: its prompt has no newline, so
+        # a line can start with the prompt or with the previous message) and searched from where the
+        # last match ended. retype: the command is typed again every 5 s until answered; in full runs
+        # on a loaded machine a typed command was seen to go unanswered once in a few runs.
+        rx = re.compile(pattern, re.MULTILINE)
+        fd = gcs.stdout.fileno()
+        end = time.monotonic() + timeout
+        again = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            m = rx.search(out["text"], out["pos"])
+            if m:
+                out["pos"] = m.end()
+                return m
+            if retype is not None and time.monotonic() > again:
+                type_in(retype)
+                again = time.monotonic() + 5.0
+            if select.select([fd], [], [], 0.5)[0]:
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    break
+                out["text"] += chunk.decode(errors="replace")
+        raise AssertionError(f"MAVProxy never printed /{pattern}/; its output:\n{out['text'][-3000:]}")
+
+    def ask(command, pattern):
+        type_in(command)
+        return until(pattern, retype=command)
+
+    value = r"(?:^|> )\s*{}\s+([-\d.]+)"   # a 'param show' line, at a line start or after the prompt
     try:
         count = int(until(r"Received (\d+) parameters").group(1))
         assert count >= 18                                    # the vehicle's whole list, fetched by MAVProxy
-        type_in("param show VOLT_MAX")
-        assert float(until(r"^\S*\s*VOLT_MAX\s+([\d.]+)").group(1)) == 24.0
-        type_in("param set CMD_TIMEOUT 0.08")
-        until(r"CMD_TIMEOUT = 0\.08")                         # the vehicle's STATUSTEXT, shown as "AP: ..."
-        type_in("param show CMD_TIMEOUT")
-        assert abs(float(until(r"CMD_TIMEOUT\s+([\d.]+)").group(1)) - 0.08) < 1e-6
-        type_in("param set VOLT_MAX 999")
-        until(r"refused VOLT_MAX")
-        type_in("param show VOLT_MAX")
-        assert float(until(r"^\S*\s*VOLT_MAX\s+([\d.]+)").group(1)) == 24.0  # the old value stands
-        type_in("status ATTITUDE")
-        until(r"ATTITUDE \{time_boot_ms")
+        assert float(ask("param show VOLT_MAX", value.format("VOLT_MAX")).group(1)) == 24.0
+        ask("param set CMD_TIMEOUT 0.08", r"CMD_TIMEOUT = 0\.08")   # the vehicle's STATUSTEXT, shown as "AP: ..."
+        # MAVProxy shows its cache, which the vehicle's PARAM_VALUE echo updates a moment after the
+        # STATUSTEXT: shown again until the new value is there (or the 60 s are up)
+        end = time.monotonic() + 60.0
+        while abs(float(ask("param show CMD_TIMEOUT", value.format("CMD_TIMEOUT")).group(1)) - 0.08) > 1e-6:
+            assert time.monotonic() < end, "MAVProxy never showed CMD_TIMEOUT = 0.08"
+            time.sleep(0.2)
+        ask("param set VOLT_MAX 999", r"refused VOLT_MAX")
+        assert float(ask("param show VOLT_MAX", value.format("VOLT_MAX")).group(1)) == 24.0  # the old value stands
+        ask("status ATTITUDE", r"ATTITUDE \{time_boot_ms")
     finally:
         if gcs.poll() is None:
             type_in("exit")
