@@ -111,8 +111,13 @@ def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "aut
         plant.close()
 
 
-def _bare_mj_step(seconds: float) -> float:
-    """Wall seconds of ``mj_step`` in a Python loop on the model the MuJoCo plant steps, same step count."""
+def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
+    """Wall seconds of ``mj_step`` on the model the MuJoCo plant steps, for the same step count.
+
+    ``in_c=False``: a Python loop of ``mj_step`` calls (the issue's baseline). ``in_c=True``: one
+    ``mj_step(model, data, nstep)`` call, MuJoCo's own C loop, the physics with no Python between
+    steps (a detail beside the baseline).
+    """
     from twin.physics import dynamics_model
 
     _, truth, _ = _case1()
@@ -121,22 +126,11 @@ def _bare_mj_step(seconds: float) -> float:
     steps = int(round(seconds / 1e-3))
     step = mujoco.mj_step
     start = time.perf_counter()
-    for _ in range(steps):
-        step(model, data)
-    return time.perf_counter() - start
-
-
-def _bare_mj_step_in_c(seconds: float) -> float:
-    """Wall seconds of the same steps as one ``mj_step(model, data, nstep)`` call: MuJoCo's own C loop,
-    the physics with no Python at all between steps (a detail beside the issue's Python-loop baseline)."""
-    from twin.physics import dynamics_model
-
-    _, truth, _ = _case1()
-    model = dynamics_model(truth, 1e-3)
-    data = mujoco.MjData(model)
-    steps = int(round(seconds / 1e-3))
-    start = time.perf_counter()
-    mujoco.mj_step(model, data, steps)
+    if in_c:
+        step(model, data, steps)
+    else:
+        for _ in range(steps):
+            step(model, data)
     return time.perf_counter() - start
 
 
@@ -150,7 +144,7 @@ def single_run(seconds: float, repeats: int) -> dict:
         path = Path(tmp) / "bench.mcap"
         for _ in range(repeats):
             bare.append(_bare_mj_step(seconds))
-            bare_c.append(_bare_mj_step_in_c(seconds))
+            bare_c.append(_bare_mj_step(seconds, in_c=True))
             wall, res = _loop_time("mujoco", seconds)
             plain.append(wall)
             logged.append(_loop_time("mujoco", seconds, mcap_log(path)(truth))[0])  # as `run` logs

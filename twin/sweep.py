@@ -204,54 +204,54 @@ def _single_runs(job: Job) -> dict:
         memory = MemoryRecorder()     # keeps the rows before a failure, which run_loop then raises
         failed = False
         try:
-            run_loop(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state, recorders=[memory])
+            run_loop(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state, recorders=[memory],
+                     meta={"v_max": plant.v_max})
         except (MujocoWarningError, ValueError):
             failed = True             # a diverging draw, as the batch marks one: figures of what ran
         finally:
             plant.close()
         keys = list(ctrl.internals())
-        per_draw.append(run_metrics(memory.recording, int(round(job.duration / sc.control_period)),
-                                    sc.control_period, failed, plant.v_max, keys))
+        per_draw.append(run_metrics(memory.recording, sc.control_period, failed, keys))
     return {k: np.array([m[k] for m in per_draw]) for k in per_draw[0]}
 
 
-def run_metrics(recording, steps: int, control_period: float, failed: bool, v_max: float, internal_keys) -> dict:
-    """A single run's figures with the definitions of :func:`twin.batch.run_batch` (floats).
+def run_metrics(recording, control_period: float, failed: bool, internal_keys) -> dict:
+    """A single run's figures under the names and definitions of :func:`twin.batch.run_batch` (floats).
+
+    The figures of a completed run are :func:`twin.summary.summarize`'s (the ones ``aero-twin run``
+    writes); a failed run keeps its maxima over the rows that ran, and its RMS error and saturation
+    are NaN, as the batch reports a failed rollout.
 
     Parameters
     ----------
     recording : twin.recording.Recording
-        The rows that ran (all ``steps`` of them, or those before the failure).
-    steps : int
-        Control steps the run was asked for (the RMS is over the second half of them).
+        The rows that ran (all of them, or those before the failure), with ``v_max`` in its metadata.
     control_period : float
         s; a failed run's ``fail_time_s`` is the time of its first missing row.
     failed : bool
         The run stopped at the step after its last row (non-finite voltages, a MuJoCo failure).
-    v_max : float
-        The plant's voltage limit, V (saturation: ``|v_cmd| >= v_max (1 - 1e-12)``).
     internal_keys : sequence of str
         The controller's internals, reported as ``final_<key>`` (the last row's; NaN without rows).
     """
-    from twin.units import deg
+    from twin.summary import summarize
     rows = recording.data.shape[0]
+    nan = math.nan
+    s = summarize(recording, 0.0) if rows else {}
 
-    def pair(a, b):   # (rows, 2); a run that failed in its reset has no channels at all
-        return np.stack([recording[a], recording[b]], axis=1) if rows else np.zeros((0, 2))
-    err, volts, v_cmd = pair("err_theta", "err_psi"), pair("v_p", "v_y"), pair("v_cmd_p", "v_cmd_y")
-    half = steps // 2
-    second = err[half:]
-    rms = np.sqrt(np.sum(second * second, axis=0) / (steps - half)) if not failed else np.full(2, np.nan)
-    max_err = np.max(np.abs(err), axis=0, initial=0.0)
-    max_v = np.max(np.abs(volts), axis=0, initial=0.0)
-    sat = np.count_nonzero(np.any(np.abs(v_cmd) >= v_max * (1 - 1e-12), axis=1)) / steps if not failed else math.nan
-    out = {"rms_error_deg_pitch": float(deg(rms[0])), "rms_error_deg_yaw": float(deg(rms[1])),
-           "max_abs_error_deg_pitch": float(deg(max_err[0])), "max_abs_error_deg_yaw": float(deg(max_err[1])),
-           "max_abs_voltage_pitch": float(max_v[0]), "max_abs_voltage_yaw": float(max_v[1]),
-           "saturation_fraction": float(sat), "failed": float(failed),
-           "fail_time_s": rows * control_period if failed else math.nan}
+    def axes(key, ok=True):   # summarize's {'pitch', 'yaw'} (None where not finite) as two floats
+        d = s.get(key) if ok else None
+        return [nan if d is None or d.get(ax) is None else float(d[ax]) for ax in ("pitch", "yaw")]
+    rms = axes("rms_error_deg", not failed)
+    max_err = axes("max_abs_error_deg") if rows else [0.0, 0.0]
+    max_v = axes("max_abs_voltage") if rows else [0.0, 0.0]
+    sat = s.get("saturation_fraction") if not failed else None
+    out = {"rms_error_deg_pitch": rms[0], "rms_error_deg_yaw": rms[1],
+           "max_abs_error_deg_pitch": max_err[0], "max_abs_error_deg_yaw": max_err[1],
+           "max_abs_voltage_pitch": max_v[0], "max_abs_voltage_yaw": max_v[1],
+           "saturation_fraction": nan if sat is None else float(sat), "failed": float(failed),
+           "fail_time_s": rows * control_period if failed else nan}
     for key in internal_keys:
-        out["final_" + key] = float(recording["ctrl." + key][-1]) if rows else math.nan
+        out["final_" + key] = float(recording["ctrl." + key][-1]) if rows else nan
     out["rms_error_deg_total"] = float(np.hypot(out["rms_error_deg_pitch"], out["rms_error_deg_yaw"]))
     return out
 

@@ -173,23 +173,23 @@ class CompiledLoop:
                 self._lib.aero_sizeof_state() != ctypes.sizeof(_State):
             raise KernelUnavailable("the compiled loop's structures do not match twin/kernel/loop.py; rebuild it.")
         self.plant, self.controller = plant, controller
+        self._law, self._signal = _unwrap(controller)   # the shipped controller itself, its excitation
         self.n_columns = int(n_columns)
-        self._cfg = self._config(plant, controller, reference)
-        self._state = self._initial_state(plant, controller, measurement)
+        self._cfg = self._config(plant, reference)
+        self._state = self._initial_state(plant, measurement)
         self._status = ctypes.c_int32(0)
         self._rng = plant._sensors._rng if self._cfg.noise else None
         self._noise_std = plant.realism.noise_std_rad
-        self._signal = _unwrap(controller)[1]
         self._dt = plant.control_period
 
     # -- building the structures -------------------------------------------------------------
-    def _config(self, plant, controller, reference) -> _Config:
+    def _config(self, plant, reference) -> _Config:
         c = _Config()
         kind = _kind(plant, _PLANTS)
         c.plant = kind
-        controller, signal = _unwrap(controller)
+        controller = self._law
         c.controller = _kind(controller, _CONTROLLER_CLASSES)
-        if signal is not None:
+        if self._signal is not None:
             c.excited = 1
             c.exc_col = ROW_BASE + (len(controller.internals()) if c.controller != 3 else 0)
         if kind == 1:
@@ -239,8 +239,8 @@ class CompiledLoop:
             c.reference_rate = int(bool(controller.config.reference_rate))
         return c
 
-    def _initial_state(self, plant, controller, m) -> _State:
-        controller = _unwrap(controller)[0]
+    def _initial_state(self, plant, m) -> _State:
+        controller = self._law
         s = _State()
         s.k = plant._step_index
         s.x = (ctypes.c_double * 4)(*np.asarray(m.state, dtype=float).tolist())
@@ -305,10 +305,9 @@ class CompiledLoop:
         ``last_row`` is the last row recorded (None if none was): the controller's report of its
         last sample (``internals()``) is rebuilt from it.
         """
-        s, plant = self._state, self.plant
-        ctrl, signal = _unwrap(self.controller)
+        s, plant, ctrl = self._state, self.plant, self._law
         arr = np.array
-        if signal is not None and last_row is not None:   # ExcitedController / OpenLoopController._last
+        if self._signal is not None and last_row is not None:   # ExcitedController / OpenLoopController._last
             self.controller._last = arr(last_row[self._cfg.exc_col: self._cfg.exc_col + 2])
         plant._step_index = int(s.k)
         plant._volts, plant._tau = arr(s.volts[:]), arr(s.tau[:])

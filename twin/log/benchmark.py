@@ -16,6 +16,7 @@ Two measurements:
 Usage::
 
     .venv/bin/python -m twin.log.benchmark [--plant analytic|mujoco] [--duration 60] [--repeats 3]
+                                           [--engine auto|compiled|python]
     .venv/bin/python -m twin.log.benchmark --recorders [--plant mujoco] [--duration 60] [--block 100]
 """
 
@@ -34,7 +35,7 @@ from twin.plants import make_plant
 from twin.reference import AxisSignal, Reference
 
 
-def _run(plant_kind: str, duration: float, recorders) -> float:
+def _run(plant_kind: str, duration: float, recorders, engine: str = "auto") -> float:
     from controllers.learning import LearningController
 
     truth = params.load("paper")
@@ -47,14 +48,17 @@ def _run(plant_kind: str, duration: float, recorders) -> float:
     try:
         start = time.perf_counter()
         run_loop(plant, controller, reference, duration, recorders=recorders,
-                 meta={"scenario": "benchmark", "plant": plant_kind})
+                 meta={"scenario": "benchmark", "plant": plant_kind}, engine=engine)
         return time.perf_counter() - start
     finally:
         plant.close()
 
 
-def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int = 3) -> dict:
+def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int = 3, engine: str = "auto") -> dict:
     """Best-of-``repeats`` wall times with and without the MCAP log.
+
+    ``engine`` as in :func:`twin.loop.run_loop`: the compiled loop (``auto``, where it builds) gives
+    the recorder its writer thread, the Python loop writes the chunks in the loop's thread.
 
     Returns
     -------
@@ -69,8 +73,8 @@ def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int =
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
         for _ in range(repeats):
-            plain.append(_run(plant_kind, duration, ()))
-            logged.append(_run(plant_kind, duration, mcap_log(path)(params.load("paper"))))  # as `run` logs
+            plain.append(_run(plant_kind, duration, (), engine))
+            logged.append(_run(plant_kind, duration, mcap_log(path)(params.load("paper")), engine))  # as `run` logs
             size = path.stat().st_size
     a, b = min(plain), min(logged)
     return {"steps": steps, "without_log_s": a, "with_log_s": b, "overhead_fraction": (b - a) / a,
@@ -149,6 +153,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plant", default="analytic", choices=("analytic", "mujoco"))
     ap.add_argument("--duration", type=float, default=60.0, help="plant seconds (default 60)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--engine", default="auto", choices=("auto", "compiled", "python"),
+                    help="the loop's engine for the closed-loop measurement (default: auto)")
     ap.add_argument("--recorders", action="store_true",
                     help="time the recorders alone on a real run's rows (per row and in blocks)")
     ap.add_argument("--block", type=int, default=100, help="rows per record_block call (--recorders)")
@@ -162,8 +168,8 @@ def main(argv=None) -> int:
                   f"record_block({r['block']}) {r[name + '/block']:6.2f}")
         print(f"  log (mcap, blocks) {r['file_bytes'] / 1e6:.2f} MB")
         return 0
-    r = measure(args.plant, args.duration, args.repeats)
-    print(f"{r['steps']} steps on the {args.plant} plant: {r['without_log_s']:.2f} s without the log, "
+    r = measure(args.plant, args.duration, args.repeats, args.engine)
+    print(f"{r['steps']} steps on the {args.plant} plant ({args.engine} engine): {r['without_log_s']:.2f} s without the log, "
           f"{r['with_log_s']:.2f} s with it (+{100 * r['overhead_fraction']:.1f} %, "
           f"{r['us_per_step']:.1f} us per step); log {r['file_bytes'] / 1e6:.2f} MB")
     return 0
