@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "render_cmd", "snapshot_cmd",
     "vehicle_cmd", "fly_cmd",
     "validate_cmd", "identify_cmd",
+    "replay_cmd", "calibrate_cmd",
     "sweep_cmd", "bench_cmd",
 ]
 

@@ -18,6 +18,9 @@ Kinds and their fields (voltages in V, times in s, frequencies in Hz)::
     kind = "chirp"       amplitude_v = [Ap, Ay], f0_hz, f1_hz, sweep_s, start_s
     kind = "steps"       steps = [[t_s, V_p, V_y], ...], start_s
 
+:class:`LoggedVoltages` (a log's voltages, held between samples) is built from a real log by a
+replay, not read from a table.
+
 ``offset_v = [Vp0, Vy0]`` (default zero) is added to every kind from ``start_s`` on.
 """
 
@@ -214,6 +217,38 @@ class Steps:
     def to_dict(self) -> dict:
         return {"kind": "steps", "steps": [list(s) for s in self.steps], "start_s": self.start_s,
                 "offset_v": list(self.offset_v)}
+
+
+@dataclass(frozen=True)
+class LoggedVoltages:
+    """Voltages recorded at sample times, held from each sample to the next (zero-order hold).
+
+    What a real stand's log gives: ``at(t)`` is the voltage of the last sample at or before
+    ``t0 + t`` (``t0`` the first sample's time, so the run's time 0 is the log's first sample), and
+    the last sample's voltage after it. Not a TOML kind: a replay builds it from a log
+    (:mod:`twin.analysis.replay`).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times, s, strictly increasing.
+    volts : ndarray, shape (n, 2)
+        (V_p, V_y) from each sample on, V.
+    source : str
+        Where the samples came from, for the record.
+    """
+
+    t: np.ndarray
+    volts: np.ndarray
+    source: str = ""
+
+    def at(self, t: float) -> np.ndarray:
+        k = int(np.searchsorted(self.t, self.t[0] + t + 1e-9, side="right")) - 1
+        return self.volts[max(k, 0)].copy()
+
+    def to_dict(self) -> dict:
+        return {"kind": "logged", "source": self.source, "samples": int(len(self.t)),
+                "span_s": [float(self.t[0]), float(self.t[-1])]}
 
 
 # -- reading a table -------------------------------------------------------------------------------

@@ -1,0 +1,5 @@
+"""``aero-twin calibrate``: placeholder until the fit lands (replaced below)."""
+
+
+def register(sub) -> None:
+    pass
