@@ -1,0 +1,510 @@
+"""Calibrating the stand model from real logs by simulation error, with 95 % intervals.
+
+What is fitted. The free parameters of the base set's fidelity (:mod:`twin.analysis.stand_models`;
+``--free`` overrides), the rest held at the base set's values. What is minimised is the *simulation*
+error: every experiment is simulated open loop over its whole window from its first measured state
+under its logged voltages (clipped to the set's ``v_max``, as the amplifier does), and the predicted
+angles, rates and rotor speeds are compared with the measured ones at every sample. A one-step-ahead
+(equation) error would fit the accelerations and let errors grow unchecked over an experiment; the
+simulation error is the figure a replay shows. A steady-state table (rotor speed and equilibrium
+pitch per voltage) adds its residuals through the model's own steady state.
+
+Weights. Each residual is divided by a scale per column (:data:`SCALES`: the target accuracy's
+order, so that an error of one scale costs the same in every column) and by the square root of the
+experiment's number of residuals, so every experiment (and the table) weighs the same whatever its
+length.
+
+How. :func:`scipy.optimize.least_squares` (trust-region reflective, within the bounds), the Jacobian
+by forward differences computed as one batch: the current point and one neighbour per free
+parameter are simulated together for every experiment (``(n_free + 1) * n_experiments`` rollouts
+of the model's vectorised step), which costs about as much as one rollout per experiment in numpy.
+
+Intervals. ``cov = s^2 (J^T J)^-1`` at the optimum, with ``s^2`` the weighted residual variance
+inflated by the residuals' correlation length (a time series' neighbouring residuals are not
+independent: Bartlett's ``1 + 2 sum rho_k`` over the lags before the autocorrelation first turns
+negative, averaged over the experiments), and 1.96 standard deviations either side. They say how
+well the data fix each number *given the model*; they do not cover the model's own error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twin.errors import UserError
+from twin.io.reallogs.reallog import MEASURED, RealLog
+from twin.params import ParamSet
+from twin.analysis.stand_models import Free, adapter_for
+
+#: Residual scale per column: an error this large costs 1 (rad, rad/s).
+SCALES = {"pitch_rad": 0.05, "yaw_rad": 0.1, "pitch_rate_rad_s": 0.1, "yaw_rate_rad_s": 0.1,
+          "main_rotor_speed_rad_s": 5.0, "tail_rotor_speed_rad_s": 5.0}
+#: Steady-state table residual scales: rotor speed (rad/s) and equilibrium pitch (rad).
+STEADY_SCALES = (5.0, 0.02)
+#: Integration step of the fit's simulations, s (the twin's 1 ms is checked against it in the report).
+DEFAULT_STEP_S = 2e-3
+#: A residual where a rollout diverged (NaN): large, finite, so the optimizer backs off.
+DIVERGED = 1e3
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class SteadyTable:
+    """A steady-state table: per motor, rows of (voltage V, rotor speed rad/s, equilibrium pitch rad)."""
+
+    name: str
+    source: str
+    rows: dict
+
+
+def read_steady_table(text: str, source: str, name: str) -> SteadyTable:
+    """Parse a CSV with columns ``motor, voltage_V, rotor_speed_rad_s, equilibrium_pitch_rad``.
+
+    Raises
+    ------
+    UserError
+        Bad header, an unknown motor, or a cell that is not a finite number.
+    """
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    want = ["motor", "voltage_V", "rotor_speed_rad_s", "equilibrium_pitch_rad"]
+    if not lines or [h.strip() for h in lines[0].split(",")] != want:
+        raise UserError(f"{source}: a steady-state table has the header {', '.join(want)}.")
+    rows: dict = {}
+    for i, ln in enumerate(lines[1:], start=1):
+        cells = [c.strip() for c in ln.split(",")]
+        if len(cells) != 4 or cells[0] not in ("main", "tail"):
+            raise UserError(f"{source}: row {i} must be 'main' or 'tail' and three numbers, got {ln!r}.")
+        try:
+            vals = [float(c) for c in cells[1:]]
+        except ValueError:
+            raise UserError(f"{source}: row {i} holds a cell that is not a number ({ln!r}).") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise UserError(f"{source}: row {i} holds a value that is not finite ({ln!r}).")
+        rows.setdefault(cells[0], []).append(vals)
+    return SteadyTable(name, source, {k: np.array(v) for k, v in rows.items()})
+
+
+def load_input(spec: str):
+    """A log (:func:`twin.io.reallogs.load.load_log`) or a steady-state table (``real-aero:steady_state``
+    or a CSV whose header starts with ``motor``)."""
+    from twin.io.reallogs import shipped
+    from twin.io.reallogs.load import load_log
+    spec = str(spec)
+    if spec == shipped.PREFIX + "steady_state":
+        text = shipped._file("steady_state.csv").read_text()
+        return read_steady_table(text, "shipped real-aero data 'steady_state'", "steady_state")
+    path = Path(spec)
+    if path.suffix.lower() == ".csv" and path.is_file():
+        try:
+            head = path.read_text().split("\n", 1)[0]
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UserError(f"{path}: cannot be read ({exc}).") from None
+        if head.strip().startswith("motor"):
+            return read_steady_table(path.read_text(), str(path), path.stem)
+    return load_log(spec)
+
+
+# -- the batch of parameters -------------------------------------------------------------------------
+class BatchParams:
+    """The base set's fields as floats, the free ones as arrays (one value per rollout)."""
+
+    def __init__(self, base: ParamSet, names, values: np.ndarray):
+        for k, v in base.values().items():
+            setattr(self, k, v)
+        for attr in ("fidelity",):
+            if hasattr(base, attr):
+                setattr(self, attr, getattr(base, attr))
+        for i, k in enumerate(names):
+            setattr(self, k, values[..., i])
+        self.name = base.name
+
+
+# -- simulating every experiment at once ---------------------------------------------------------------
+class Simulator:
+    """Open-loop simulation of many logs with many parameter vectors in one batch.
+
+    Parameters
+    ----------
+    adapter : stand model adapter
+    base : ParamSet
+    free : list of Free
+    logs : list of RealLog
+    step_s : float
+        Integration step, s.
+    """
+
+    def __init__(self, adapter, base: ParamSet, free, logs, step_s: float = DEFAULT_STEP_S):
+        self.adapter, self.base, self.free, self.logs, self.h = adapter, base, list(free), list(logs), step_s
+        self.names = [f.name for f in self.free]
+        n_steps = [int(math.ceil(log.duration / step_s - 1e-9)) for log in self.logs]
+        self.n = max(n_steps) if n_steps else 0
+        grid = np.arange(self.n) * step_s
+        self.volts = np.empty((self.n, len(self.logs), 2))
+        for e, log in enumerate(self.logs):
+            k = np.searchsorted(log.t - log.t[0], grid + 1e-9, side="right") - 1
+            self.volts[:, e] = np.clip(log.volts[np.clip(k, 0, len(log.t) - 1)], -base.v_max, base.v_max)
+        self.positions = [(log.t - log.t[0]) / step_s for log in self.logs]
+        self.steps = 0
+
+    def columns(self, log: RealLog) -> list[str]:
+        """Measured columns of ``log`` the model predicts."""
+        return [c for c in MEASURED if c in log.measured and MEASURED[c] < self.adapter.state_size]
+
+    def run(self, values: np.ndarray) -> list[dict]:
+        """Predictions for each log: column -> array (n_samples, n_points); ``values`` (n_points, n_free)."""
+        values = np.atleast_2d(values)
+        nb, E = values.shape[0], len(self.logs)
+        p = BatchParams(self.base, self.names, np.tile(values, (E, 1)))
+        x = np.concatenate([np.repeat(self.adapter.initial_state(log, self.base)[None, :], nb, axis=0)
+                            for log in self.logs])
+        states = np.empty((self.n + 1,) + x.shape)
+        states[0] = x
+        with np.errstate(all="ignore"):
+            for k in range(self.n):
+                v = np.repeat(self.volts[k], nb, axis=0)
+                x = self.adapter.step(p, x, v, self.h)
+                states[k + 1] = x
+        self.steps += self.n * x.shape[0]
+        out = []
+        for e, log in enumerate(self.logs):
+            pos = self.positions[e]
+            lo = np.clip(np.floor(pos).astype(int), 0, self.n)
+            hi = np.clip(lo + 1, 0, self.n)
+            w = (pos - lo)[:, None]
+            rows = slice(e * nb, (e + 1) * nb)
+            pred = {}
+            for c in self.columns(log):
+                j = MEASURED[c]
+                a, b = states[lo, rows, j], states[hi, rows, j]
+                pred[c] = (1.0 - w) * a + w * b
+            out.append(pred)
+        return out
+
+
+# -- the fit -------------------------------------------------------------------------------------------
+@dataclass
+class Calibration:
+    """A finished calibration.
+
+    Attributes
+    ----------
+    params : ParamSet
+        The calibrated set (sources say the command, data and interval of each number).
+    base : ParamSet
+    free : list of Free
+    value, std, lower95, upper95 : ndarray
+        Per free parameter, SI.
+    correlation : ndarray
+        Correlation matrix of the estimates.
+    """
+
+    params: ParamSet
+    base: ParamSet
+    free: list
+    value: np.ndarray
+    std: np.ndarray
+    lower95: np.ndarray
+    upper95: np.ndarray
+    correlation: np.ndarray
+    cost: float
+    initial_cost: float
+    iterations: int
+    n_residuals: int
+    inflation: float
+    fit_logs: list
+    holdout_logs: list
+    tables: list
+    step_s: float
+    wall_time_s: float
+    status: str
+    record: dict = field(default_factory=dict)
+
+    def parameter_rows(self) -> list[dict]:
+        """One row per free parameter: name, base value, fitted value, std, 95 % interval."""
+        return [{"name": f.name, "base": float(getattr(self.base, f.name)), "value": float(v), "std": float(s),
+                 "lower95": float(lo), "upper95": float(hi)}
+                for f, v, s, lo, hi in zip(self.free, self.value, self.std, self.lower95, self.upper95)]
+
+
+def _steady_residuals(adapter, base, names, values, tables) -> np.ndarray:
+    """Residuals of the steady-state tables, shape (n_points, n)."""
+    out = []
+    for tab in tables:
+        parts, count = [], 0
+        for motor, rows in tab.rows.items():
+            p = BatchParams(base, names, values[:, None, :])
+            with np.errstate(all="ignore"):
+                omega, theta = adapter.steady(p, motor, rows[None, :, 0])
+            theta = np.broadcast_to(theta, (values.shape[0], len(rows)))
+            parts.append((theta - rows[None, :, 2]) / STEADY_SCALES[1])
+            count += len(rows)
+            if omega is not None:
+                omega = np.broadcast_to(omega, (values.shape[0], len(rows)))
+                parts.append((omega - rows[None, :, 1]) / STEADY_SCALES[0])
+                count += len(rows)
+        out.append(np.concatenate(parts, axis=1) / math.sqrt(count))
+    return np.concatenate(out, axis=1) if out else np.zeros((values.shape[0], 0))
+
+
+def residuals_of(sim: Simulator, preds: list[dict]) -> np.ndarray:
+    """Weighted simulation residuals, shape (n_points, n)."""
+    parts = []
+    for log, pred in zip(sim.logs, preds):
+        cols = sim.columns(log)
+        count = sum(len(log.t) for _ in cols)
+        for c in cols:
+            parts.append((pred[c] - log.measured[c][:, None]).T / SCALES[c] / math.sqrt(count))
+    r = np.concatenate(parts, axis=1) if parts else np.zeros((1, 0))
+    return np.where(np.isfinite(r), r, DIVERGED)
+
+
+def correlation_inflation(sim: Simulator, preds: list[dict]) -> float:
+    """Bartlett's ``1 + 2 sum rho_k`` of the residual series (up to the first negative lag), mean over columns."""
+    factors = []
+    for log, pred in zip(sim.logs, preds):
+        for c in sim.columns(log):
+            r = pred[c][:, 0] - log.measured[c]
+            r = r - r.mean()
+            denom = float(np.dot(r, r))
+            if denom <= 0 or len(r) < 4:
+                continue
+            ac = np.correlate(r, r, mode="full")[len(r) - 1:] / denom
+            neg = np.nonzero(ac[1:] <= 0)[0]
+            k = int(neg[0]) if len(neg) else len(ac) - 1
+            factors.append(1.0 + 2.0 * float(ac[1:k + 1].sum()))
+    return float(np.mean(factors)) if factors else 1.0
+
+
+def calibrate(base: ParamSet, fit_inputs: list, holdout: list, free: list | None = None,
+              step_s: float = DEFAULT_STEP_S, max_evaluations: int = 60, progress=None,
+              command: str = "aero-twin calibrate") -> Calibration:
+    """Fit the free parameters of ``base``'s fidelity to ``fit_inputs`` by simulation error.
+
+    Parameters
+    ----------
+    base : ParamSet
+        Start point and the values of everything not fitted.
+    fit_inputs : list of RealLog or SteadyTable
+    holdout : list of RealLog
+        Not fitted; carried in the result for the report (at least one).
+    free : list of Free or of str, optional
+        Default: the adapter's.
+    step_s : float
+        Integration step of the fit's simulations, s.
+    max_evaluations : int
+        Largest number of residual evaluations (each Jacobian is one more).
+    progress : callable, optional
+        ``progress(text)`` once per evaluation.
+    command : str
+        The command line, written into every fitted number's source.
+
+    Raises
+    ------
+    UserError
+        No held-out experiment, nothing to fit, an unknown free parameter, or a fit that cannot start.
+    """
+    from scipy.optimize import least_squares
+
+    say = progress or (lambda text: None)
+    if not holdout:
+        raise UserError("calibrate needs at least one held-out experiment (--holdout LOG): its errors are the "
+                        "honest figure of the fit.")
+    adapter = adapter_for(base)
+    logs = [x for x in fit_inputs if isinstance(x, RealLog)]
+    tables = [x for x in fit_inputs if isinstance(x, SteadyTable)]
+    if not logs:
+        raise UserError("calibrate needs at least one time series to fit (a steady-state table alone cannot "
+                        "fix frictions and inertia ratios).")
+    known = {f.name: f for f in adapter.free}
+    if free is None:
+        free = list(adapter.free)
+    else:
+        chosen = []
+        for f in free:
+            if isinstance(f, Free):
+                chosen.append(f)
+                continue
+            if f in known:
+                chosen.append(known[f])
+            elif f in base.values():
+                chosen.append(Free(f, 0.0, math.inf, max(abs(getattr(base, f)), 1e-6)))
+            else:
+                raise UserError(f"--free: '{f}' is not a parameter of set '{base.name}' (fidelity "
+                                f"{adapter.fidelity}); the adapter frees {', '.join(known)} by default.")
+        free = chosen
+    names = [f.name for f in free]
+    scale = np.array([f.scale for f in free])
+    x0 = np.array([getattr(base, n) for n in names]) / scale
+    lo = np.array([f.lower for f in free]) / scale
+    hi = np.array([f.upper for f in free]) / scale
+    x0 = np.clip(x0, lo + 1e-12 * np.maximum(1, abs(lo)), hi - 1e-12 * np.maximum(1, abs(hi)))
+    sim = Simulator(adapter, base, free, logs, step_s)
+    start = time.monotonic()
+    n_eval = [0]
+    cache: dict = {}
+
+    def residual_batch(xs: np.ndarray) -> np.ndarray:
+        vals = xs * scale
+        r = residuals_of(sim, sim.run(vals))
+        return np.concatenate([r, _steady_residuals(adapter, base, names, vals, tables)], axis=1)
+
+    def fun(x):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = residual_batch(x[None, :])[0]
+        n_eval[0] += 1
+        r = cache[key]
+        say(f"evaluation {n_eval[0]}: cost {0.5 * float(r @ r):.5g}, {time.monotonic() - start:.0f} s")
+        return r
+
+    def jac(x):
+        h = 1e-4 * np.maximum(1.0, np.abs(x))
+        step = np.where(x + h <= hi, h, -h)
+        pts = np.vstack([x[None, :], x[None, :] + np.diag(step)])
+        r = residual_batch(pts)
+        say(f"jacobian ({len(x)} neighbours at once), {time.monotonic() - start:.0f} s")
+        return ((r[1:] - r[0]) / step[:, None]).T
+
+    r0 = fun(x0)
+    initial_cost = 0.5 * float(r0 @ r0)
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                        max_nfev=max_evaluations, ftol=1e-8, xtol=1e-8, gtol=1e-10)
+    value = sol.x * scale
+    preds = sim.run(value[None, :])
+    inflation = max(1.0, correlation_inflation(sim, preds))
+    J = sol.jac * scale[None, :] ** -1   # d r / d value
+    m, n = J.shape
+    s2 = 2.0 * sol.cost / max(m - n, 1) * inflation
+    try:
+        cov = s2 * np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((n, n), np.nan)
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(all="ignore"):
+        corr = cov / np.outer(std, std)
+    lower, upper = value - Z95 * std, value + Z95 * std
+    wall = time.monotonic() - start
+    data = ", ".join([*(x.name for x in logs), *(t.name for t in tables)])
+    held = ", ".join(x.name for x in holdout)
+    sources = dict(base.sources)
+    for k in base.values():
+        if k not in names:
+            sources[k] = f"held at the base set '{base.name}': {base.sources.get(k, '')}".rstrip(": ")
+    for k, v, s in zip(names, value, std):
+        sources[k] = (f"'aero-twin calibrate' (the command is in the description): fit by simulation error to "
+                      f"{data} (held out: {held}); 95 % interval [{v - Z95 * s:.4g}, {v + Z95 * s:.4g}]")
+    fitted = base.replace(**{k: float(v) for k, v in zip(names, value)})
+    fitted = dataclasses.replace(fitted, sources=sources)
+    return Calibration(params=fitted, base=base, free=free, value=value, std=std, lower95=lower, upper95=upper,
+                       correlation=corr, cost=float(sol.cost), initial_cost=initial_cost, iterations=int(sol.nfev),
+                       n_residuals=int(m), inflation=float(inflation), fit_logs=logs, holdout_logs=list(holdout),
+                       tables=tables, step_s=step_s, wall_time_s=wall, status=str(sol.message),
+                       record={"fidelity": adapter.fidelity, "evaluations": n_eval[0], "jacobians": int(sol.njev or 0),
+                               "rollout_steps": sim.steps})
+
+
+# -- how good the calibrated set is --------------------------------------------------------------------
+#: Targets of issue 13 on held-out experiments (report figures, not tests): open-loop RMS over at least
+#: MIN_TARGET_S seconds, rad; rotor speeds within this fraction of the measured steady speeds.
+TARGET_RMS = {"pitch_rad": 0.05, "yaw_rad": 1.0}
+MIN_TARGET_S = 30.0
+TARGET_ROTOR_FRACTION = 0.05
+
+
+@dataclass
+class Evaluation:
+    """Replays of every experiment on the twin's plants, with the calibrated and the base set.
+
+    Attributes
+    ----------
+    replays : dict
+        ``(log name, label) -> ReplayResult``; labels are ``"<plant> / <set>"``.
+    roles : dict
+        Log name -> ``fit`` or ``held out``.
+    steady : list of dict
+        Per table, motor and voltage: measured and model rotor speed and equilibrium pitch.
+    engine_vs_plant : dict
+        Largest difference between the fit's own simulation (at ``step_s``) and the analytic plant's
+        replay (1 ms), per column: the error of the fit's integration step.
+    targets : dict
+        The issue's targets, evaluated on the held-out experiments.
+    """
+
+    replays: dict
+    roles: dict
+    steady: list
+    engine_vs_plant: dict
+    targets: dict
+
+
+def evaluate(cal: Calibration, plants=("analytic", "mujoco"), compare=("quanser",), progress=None) -> Evaluation:
+    """Replay every fit and held-out experiment on ``plants`` with the calibrated set, and on the
+    analytic plant with each set of ``compare`` (the starting point for comparison)."""
+    from twin import params as paramsets
+    from twin.analysis.replay import replay
+    say = progress or (lambda text: None)
+    replays, roles = {}, {}
+    others = [paramsets.load(n) for n in compare]
+    for role, logs in (("fit", cal.fit_logs), ("held out", cal.holdout_logs)):
+        for log in logs:
+            roles[log.name] = role
+            for plant in plants:
+                say(f"replay {log.name} ({role}) on {plant} with '{cal.params.name}'")
+                res = replay(log, cal.params, plant)
+                replays[(log.name, f"{res.record['plant']} / {cal.params.name}")] = res
+            for o in others:
+                res = replay(log, o, "analytic")
+                replays[(log.name, f"{res.record['plant']} / {o.name}")] = res
+    adapter = adapter_for(cal.params)
+    steady = []
+    for tab in cal.tables:
+        for motor, rows in tab.rows.items():
+            omega, theta = adapter.steady(cal.params, motor, rows[:, 0])
+            for i, (v, w, th) in enumerate(rows):
+                steady.append({"table": tab.name, "motor": motor, "voltage_V": float(v),
+                               "speed_measured": float(w), "pitch_measured": float(th),
+                               "speed_model": None if omega is None else float(np.broadcast_to(omega, rows[:, 0].shape)[i]),
+                               "pitch_model": float(np.broadcast_to(theta, rows[:, 0].shape)[i])})
+    # the fit's integration step against the plant's 1 ms
+    engine = {}
+    sim = Simulator(adapter, cal.params, [], cal.fit_logs + cal.holdout_logs, cal.step_s)
+    preds = sim.run(np.zeros((1, 0)))
+    for log, pred in zip(sim.logs, preds):
+        key = (log.name, f"analytic / {cal.params.name}")
+        if key not in replays:
+            continue
+        for c, y in pred.items():
+            d = float(np.max(np.abs(y[:, 0] - replays[key].predicted[c])))
+            engine[c] = max(engine.get(c, 0.0), d)
+    return Evaluation(replays, roles, steady, engine, targets_of(cal, replays, steady))
+
+
+def targets_of(cal: Calibration, replays: dict, steady: list) -> dict:
+    """The issue's targets on held-out experiments of at least :data:`MIN_TARGET_S` seconds."""
+    out = {"experiments": [], "rotor_speeds": None}
+    for log in cal.holdout_logs:
+        for (name, label), res in replays.items():
+            if name != log.name or not label.endswith(f"/ {cal.params.name}"):
+                continue
+            row = {"experiment": name, "plant": res.record["plant"], "duration_s": log.duration,
+                   "long_enough": log.duration >= MIN_TARGET_S - 1e-6}
+            for col, lim in TARGET_RMS.items():
+                e = res.errors.get(col)
+                if e and e["rms"] is not None:
+                    row[col] = {"rms": e["rms"], "target": lim, "met": e["rms"] <= lim}
+            out["experiments"].append(row)
+    with_speed = [s for s in steady if s["speed_model"] is not None and s["speed_measured"] > 0]
+    if with_speed:
+        rel = [abs(s["speed_model"] - s["speed_measured"]) / s["speed_measured"] for s in with_speed]
+        above2 = [r for r, s in zip(rel, with_speed) if s["voltage_V"] >= 3.0]
+        out["rotor_speeds"] = {"max_relative_error": float(max(rel)),
+                               "max_relative_error_from_3V": float(max(above2)) if above2 else None,
+                               "target": TARGET_ROTOR_FRACTION, "points": len(rel),
+                               "met": bool(max(rel) <= TARGET_ROTOR_FRACTION)}
+    return out

@@ -1,0 +1,135 @@
+"""The calibration report: report.md, report.json and figures (measured against predicted, per experiment).
+
+Written by ``aero-twin calibrate --report DIR`` from a :class:`twin.analysis.calibrate.Calibration`
+and its :class:`twin.analysis.calibrate.Evaluation`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from twin.present.realstand_plots import overlay  # noqa: E402
+
+
+def _g(x, nd=3) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.{nd}g}"
+
+
+def steady_figure(ev, path: Path) -> Path | None:
+    """Rotor speed and equilibrium pitch against voltage, measured and model, per motor."""
+    if not ev.steady:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for motor, style in (("main", "tab:blue"), ("tail", "tab:orange")):
+        rows = [s for s in ev.steady if s["motor"] == motor]
+        if not rows:
+            continue
+        v = [s["voltage_V"] for s in rows]
+        axes[0].plot(v, [s["speed_measured"] for s in rows], "o", color=style, label=f"{motor} measured")
+        if rows[0]["speed_model"] is not None:
+            axes[0].plot(v, [s["speed_model"] for s in rows], "-", color=style, label=f"{motor} model")
+        axes[1].plot(v, np.degrees([s["pitch_measured"] for s in rows]), "o", color=style, label=f"{motor} measured")
+        axes[1].plot(v, np.degrees([s["pitch_model"] for s in rows]), "-", color=style, label=f"{motor} model")
+    axes[0].set_xlabel("voltage [V]")
+    axes[0].set_ylabel("steady rotor speed [rad/s]")
+    axes[1].set_xlabel("voltage [V]")
+    axes[1].set_ylabel("equilibrium pitch [deg]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("steady-state table: measured and calibrated model", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def to_json(cal, ev) -> dict:
+    """The report's numbers."""
+    exps = {}
+    for (name, label), res in ev.replays.items():
+        exps.setdefault(name, {"role": ev.roles[name], "description": res.log.description,
+                               "duration_s": res.log.duration, "models": {}})
+        exps[name]["models"][label] = {"errors": res.errors, "plant": res.record["plant"],
+                                       "params": res.record["params"], "fidelity": res.record["fidelity"]}
+    return {
+        "params": cal.params.name, "base": cal.base.name, "fidelity": cal.record.get("fidelity"),
+        "parameters": cal.parameter_rows(), "correlation": np.nan_to_num(cal.correlation).tolist(),
+        "cost": cal.cost, "initial_cost": cal.initial_cost, "evaluations": cal.iterations,
+        "residuals": cal.n_residuals, "variance_inflation_for_correlated_residuals": cal.inflation,
+        "fit_step_s": cal.step_s, "wall_time_s": cal.wall_time_s, "optimizer": cal.status,
+        "fit": [x.source for x in cal.fit_logs] + [t.source for t in cal.tables],
+        "held_out": [x.source for x in cal.holdout_logs],
+        "experiments": exps, "steady_state": ev.steady, "fit_step_vs_plant_max_abs": ev.engine_vs_plant,
+        "targets": ev.targets,
+    }
+
+
+def write_report(cal, ev, out: Path, command: str) -> Path:
+    """Write ``out``/report.md, report.json and the figures; returns the markdown's path."""
+    out = Path(out)
+    doc = to_json(cal, ev)
+    figs = {}
+    names = list(dict.fromkeys(n for n, _ in ev.replays))
+    for name in names:
+        preds = {label: res.predicted for (n, label), res in ev.replays.items() if n == name}
+        log = next(res.log for (n, _), res in ev.replays.items() if n == name)
+        figs[name] = overlay(log, preds, out / f"{name}.png", f"{name} ({ev.roles[name]}): measured and predicted, "
+                                                              f"open loop").name
+    sfig = steady_figure(ev, out / "steady_state.png")
+    doc["figures"] = [*figs.values(), *([sfig.name] if sfig else [])]
+    (out / "report.json").write_text(json.dumps(doc, indent=2) + "\n")
+    L = [f"# Calibration of '{cal.params.name}' ({doc['fidelity']} fidelity)", "",
+         f"Command: `{command}`", "",
+         f"Fitted by simulation error over whole experiments: {', '.join(doc['fit'])}.",
+         f"Held out (never seen by the fit): {', '.join(doc['held_out'])}.", "",
+         f"{cal.iterations} residual evaluations, cost {cal.initial_cost:.4g} -> {cal.cost:.4g} "
+         f"({cal.status}); {cal.n_residuals} residuals; fit step {cal.step_s * 1e3:g} ms; {cal.wall_time_s:.0f} s.",
+         "", "## Parameters", "",
+         "95 % intervals from the Jacobian at the optimum, the residual variance inflated "
+         f"{cal.inflation:.3g} times for the residuals' correlation (time series); they assume the model is right.", "",
+         "| parameter | base | fitted | std | 95 % interval |", "| --- | --- | --- | --- | --- |"]
+    for r in doc["parameters"]:
+        L.append(f"| {r['name']} | {_g(r['base'], 4)} | {_g(r['value'], 4)} | {_g(r['std'], 2)} | "
+                 f"[{_g(r['lower95'], 4)}, {_g(r['upper95'], 4)}] |")
+    L += ["", "## Errors per experiment (open-loop replay, predicted minus measured, RMS)", ""]
+    cols = ["pitch_rad", "yaw_rad", "pitch_rate_rad_s", "yaw_rate_rad_s"]
+    L.append("| experiment | role | model | " + " | ".join(cols) + " |")
+    L.append("| --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
+    for name in names:
+        for label, m in doc["experiments"][name]["models"].items():
+            cells = [_g(m["errors"][c]["rms"]) if c in m["errors"] else "" for c in cols]
+            L.append(f"| {name} | {ev.roles[name]} | {label} | " + " | ".join(cells) + " |")
+    L += ["", "## Targets (held-out experiments)", ""]
+    for row in ev.targets["experiments"]:
+        parts = [f"{c} RMS {_g(v['rms'])} rad (target {v['target']:g}: {'met' if v['met'] else 'missed'})"
+                 for c, v in row.items() if isinstance(v, dict)]
+        L.append(f"- {row['experiment']} on {row['plant']} ({row['duration_s']:.0f} s"
+                 f"{'' if row['long_enough'] else ', shorter than 30 s'}): " + "; ".join(parts))
+    rs = ev.targets.get("rotor_speeds")
+    if rs:
+        L.append(f"- rotor steady speeds: largest relative error {rs['max_relative_error']:.3g} "
+                 f"(from 3 V up: {_g(rs['max_relative_error_from_3V'])}); target {rs['target']:g}: "
+                 f"{'met' if rs['met'] else 'missed'}")
+    else:
+        L.append("- rotor steady speeds: this fidelity has no rotor speeds")
+    L += ["", "## The fit's integration step", "",
+          f"Largest difference between the fit's own simulation ({cal.step_s * 1e3:g} ms RK4) and the analytic plant's "
+          "replay (1 ms): " + ", ".join(f"{c} {v:.2g}" for c, v in ev.engine_vs_plant.items()) + ".", "",
+          "## Figures", ""]
+    for name, f in figs.items():
+        L.append(f"### {name} ({ev.roles[name]})\n\n![{name}]({f})\n")
+    if sfig:
+        L.append(f"### steady-state table\n\n![steady state]({sfig.name})\n")
+    path = out / "report.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
