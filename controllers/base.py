@@ -25,7 +25,7 @@ class Controller(Protocol):
         ``learning``, ``pid``, ``lqr``, ...
     needs_accel : bool, optional
         Whether :meth:`update` reads ``measurement.accel``. A controller that says False lets a
-        simulated plant skip computing it (:func:`twin.loop.run_loop`); one without the attribute
+        simulated plant skip computing it (:func:`twin.sim.loop.run_loop`); one without the attribute
         gets it wherever the plant reports it.
     """
 
@@ -41,7 +41,7 @@ class Controller(Protocol):
         ----------
         t : float
             Time, s.
-        measurement : twin.plant.Measurement or alike
+        measurement : twin.plants.base.Measurement or alike
             ``angles``, ``rates`` (rad, rad/s), maybe ``accel`` (rad/s^2).
         reference : tuple of ndarray
             ``(r, r_dot, r_ddot)``, each (pitch, yaw).

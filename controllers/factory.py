@@ -5,8 +5,8 @@ from __future__ import annotations
 from controllers.learning import LearningConfig, LearningController
 from controllers.lqr import LqrConfig, LqrController
 from controllers.pid import PidConfig, PidController
-from twin.errors import UserError
-from twin.params import ParamSet
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
 
 NAMES = ("learning", "pid", "lqr")
 

@@ -9,8 +9,8 @@ Per axis ``a`` in (pitch, yaw), with ``x = (angle, rate)`` the *measured* state 
     k_i_dot   =  alpha_i c e_i     (i = 1, 2)                       Eq. (15)
     d_hat_dot = -alpha_d c                                          Eq. (16)
 
-``f`` and ``g`` come from :func:`twin.analytic.f_g` evaluated with the controller's own *belief* of
-the model (a :class:`~twin.params.ParamSet`, ``paper`` or ``estimated``), never the plant's; ``K``
+``f`` and ``g`` come from :func:`twin.core.equations.f_g` evaluated with the controller's own *belief* of
+the model (a :class:`~twin.core.params.ParamSet`, ``paper`` or ``estimated``), never the plant's; ``K``
 is the belief's thrust-gain matrix.
 
 Signs. With the plant ``x2_dot = f + g u + d`` (Eq. (7), ``d`` the lumped angular-acceleration
@@ -52,7 +52,7 @@ The acceleration error ``e2_dot`` (the paper does not say how it is obtained):
 ``true``
     ``r_ddot - measurement.accel``, the simulator's true acceleration at ``t_k`` (under the previous
     period's inputs). An optimistic controller for simulation only; a plant that does not report
-    ``accel`` is refused with a :class:`~twin.errors.UserError`.
+    ``accel`` is refused with a :class:`~twin.core.errors.UserError`.
 
 The per-step mathematics is written as numpy functions that broadcast over a leading batch
 dimension (arrays of shape ``(..., 2)``, last axis (pitch, yaw)), so a batch engine can run ``n``
@@ -70,9 +70,9 @@ from types import SimpleNamespace
 import numpy as np
 
 from controllers.stability import StabilityWarning, check_stability
-from twin.analytic import f_g, scalar_inertia_bias
-from twin.errors import UserError
-from twin.params import ParamSet
+from twin.core.equations import f_g, scalar_inertia_bias
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
 
 ACCEL_SOURCES = ("filtered-difference", "true")
 AXES = ("pitch", "yaw")
@@ -382,7 +382,7 @@ def tracking_errors(r, r_dot, angles, rates):
 def control_input(f, g, e1, e2, r_ddot, k1, k2, d_hat):
     """Eq. (10): the transformed input ``u = g^-1 (-f + k1 e1 + k2 e2 + r_ddot - d_hat)``, N m.
 
-    ``f`` (rad/s^2) and ``g`` (1/(kg m^2)) are those of :func:`twin.analytic.f_g`.
+    ``f`` (rad/s^2) and ``g`` (1/(kg m^2)) are those of :func:`twin.core.equations.f_g`.
     """
     return (-f + k1 * e1 + k2 * e2 + r_ddot - d_hat) / g
 

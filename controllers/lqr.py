@@ -1,6 +1,6 @@
 """LQR baseline as Quanser's AERO material has it: full-state feedback on the linearized model.
 
-The controller's belief model (Eqs. (1)-(2) of the paper, as in :mod:`twin.analytic`) is linearized
+The controller's belief model (Eqs. (1)-(2) of the paper, as in :mod:`twin.core.equations`) is linearized
 at ``theta = psi = 0`` and rest, state ``x = (theta, psi, theta_dot, psi_dot)``, input
 ``V = (V_p, V_y)``::
 
@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.base import tunable_values, with_tuned
-from twin.analytic import inertia
-from twin.errors import UserError
-from twin.params import ParamSet
+from twin.core.equations import inertia
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
 
 #: Quanser's published AERO LQR weights (NOTES.md; Quanser AERO 2-DOF LQR laboratory).
 QUANSER_Q = (200.0, 75.0, 0.0, 0.0)

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.base import tunable_values, with_tuned
-from twin.analytic import inertia
-from twin.errors import UserError
-from twin.params import ParamSet
+from twin.core.equations import inertia
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
 
 #: Keys of :meth:`PidController.internals`.
 INTERNAL_KEYS = ("integ_p", "integ_y")

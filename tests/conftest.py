@@ -39,7 +39,7 @@ def sigkill_logging_child(tmp_path: Path, source: str, mode: str, after_s: float
     import signal
     import time
 
-    from twin.log import read_recording, recover
+    from twin.io.log import read_recording, recover
     path = tmp_path / "killed.mcap"
     script = tmp_path / "child.py"
     script.write_text(source)

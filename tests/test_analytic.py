@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from twin import analytic, params
-from twin.analytic import AnalyticPlant
-from twin.plant import Disturbance
+from twin.core import equations as analytic
+
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.plants.base import Disturbance
 
 
 @pytest.fixture
@@ -116,6 +118,6 @@ def test_plant_clamps_and_applies_the_acceleration_disturbance(paper):
 
 
 def test_plant_rejects_non_whole_substeps(paper):
-    from twin.errors import UserError
+    from twin.core.errors import UserError
     with pytest.raises(UserError, match="whole number of physics steps"):
         AnalyticPlant(paper, control_period=1e-3, physics_dt=3e-4)

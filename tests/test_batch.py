@@ -11,14 +11,16 @@ import pytest
 import controllers.learning as L
 from controllers.lqr import design_lqr, lqr_volts, lqr_volts_one
 from controllers.pid import design_pid, pid_step, pid_step_one
-from twin import analytic, params, scenarios
-from twin.batch import (BatchMeasurement, ParamArrays, make_batch_controller, make_batch_plant, run_batch)
-from twin.experiment import controller_for
-from twin.loop import run_loop
-from twin.plant import Disturbance
-from twin.plants import make_plant
-from twin.sensors import Realism
-from twin.summary import summarize
+from twin.core import equations as analytic
+from twin.core import params
+from twin.sim import scenarios
+from twin.sim.batch import (BatchMeasurement, ParamArrays, make_batch_controller, make_batch_plant, run_batch)
+from twin.sim.experiment import controller_for
+from twin.sim.loop import run_loop
+from twin.plants.base import Disturbance
+from twin.plants.registry import make_plant
+from twin.plants.sensors import Realism
+from twin.core.summary import summarize
 
 TOL = 1e-9
 
@@ -268,7 +270,7 @@ def test_mujoco_batch_on_the_compiled_models_gives_the_same_bits():
         plant = make_batch_plant("mujoco", sets, disturbance=sc.disturbance)
         if how == "models":
             plant.close()
-            from twin.batch import MujocoBatchPlant
+            from twin.sim.batch import MujocoBatchPlant
             plant = MujocoBatchPlant(sets, disturbance=sc.disturbance, per_rollout="models")
             assert plant.batch.models == tuple(plant.models)
         assert plant.per_rollout == how

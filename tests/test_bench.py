@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 
-from twin.bench import TARGETS
+from twin.analysis.bench import TARGETS
 from twin.cli import main as cli_main
 
 KEYS = ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency", "batch_rollout_seconds_per_s",

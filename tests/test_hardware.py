@@ -6,9 +6,9 @@ import sys
 import numpy as np
 import pytest
 
-from twin.errors import UserError
-from twin.hardware.fake_hil import FakeHIL
-from twin.hardware.quanser import CARD_COUNTS, HardwareFault, QuanserConfig, QuanserPlant, open_card
+from twin.core.errors import UserError
+from twin.plants.hardware.fake_hil import FakeHIL
+from twin.plants.hardware.quanser import CARD_COUNTS, HardwareFault, QuanserConfig, QuanserPlant, open_card
 
 
 class StepClock:
@@ -94,9 +94,9 @@ def test_a_real_stand_cannot_be_reset_to_a_state():
 
 
 def test_the_vehicle_serves_the_hardware_plant_and_closes_it_at_zero_volts():
-    from twin.mavlink import protocol as P
-    from twin.mavlink.links import open_channel
-    from twin.mavlink.vehicle import Vehicle
+    from twin.io.mavlink import protocol as P
+    from twin.io.mavlink.links import open_channel
+    from twin.io.mavlink.vehicle import Vehicle
     p, card = plant()
     control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID)
     veh = Vehicle(lambda d, r: p, control, mode="lockstep", simulated=False)
@@ -122,9 +122,9 @@ def test_realtime_vehicle_writes_commands_to_the_card_in_order_and_ends_at_zero_
     import threading
     import time
     from pymavlink.dialects.v20 import common as mavlink
-    from twin.mavlink import protocol as P
-    from twin.mavlink.links import open_channel, wait
-    from twin.mavlink.vehicle import Vehicle
+    from twin.io.mavlink import protocol as P
+    from twin.io.mavlink.links import open_channel, wait
+    from twin.io.mavlink.vehicle import Vehicle
     card = FakeHIL()
     hw = QuanserPlant(card, QuanserConfig(), control_period=1 / 200)    # the real clock: it paces itself
     control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID)

@@ -17,14 +17,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin import excitation, identify, params, scenarios
-from twin.errors import UserError
-from twin.excitation import ExcitedController, OpenLoopController
-from twin.loop import run_loop
-from twin.plants import make_plant
-from twin.recording import Recording
-from twin.reference import AxisSignal, Reference
-from twin.sensors import Realism
+from twin.sim import excitation
+
+from twin.analysis import identify
+
+from twin.core import params
+
+from twin.sim import scenarios
+from twin.core.errors import UserError
+from twin.sim.excitation import ExcitedController, OpenLoopController
+from twin.sim.loop import run_loop
+from twin.plants.registry import make_plant
+from twin.core.recording import Recording
+from twin.core.reference import AxisSignal, Reference
+from twin.plants.sensors import Realism
 
 ROOT = Path(__file__).resolve().parents[1]
 AERO_TWIN = ROOT / ".venv" / "bin" / "aero-twin"
@@ -137,7 +143,7 @@ def test_excited_controller_adds_the_signal_and_records_it():
 
 
 def test_sysid_scenario_wraps_its_controller_in_the_excitation():
-    from twin.experiment import controller_for
+    from twin.sim.experiment import controller_for
     sc = scenarios.load("sysid")
     ctrl = controller_for(sc, "pid", params.load(sc.controller_params), sc.control_period)
     assert isinstance(ctrl, ExcitedController) and ctrl.name == "pid"
@@ -215,7 +221,7 @@ def test_refusals(log):
 def test_closed_loop_sysid_run_with_realistic_sensors():
     """The shipped scenario, shortened, on the analytic plant with realistic sensors: IV holds in a closed loop."""
     import warnings
-    from twin.experiment import run_scenario
+    from twin.sim.experiment import run_scenario
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = run_scenario(scenarios.load("sysid"), "pid", "analytic", realistic=True, duration=50.0)
@@ -233,7 +239,7 @@ def _cli(*args, timeout=120):
 
 
 def test_identify_cli_end_to_end(tmp_path):
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     rec = synthetic_log(seconds=30.0)
     path = tmp_path / "short.mcap"
     mcap = McapRecorder(path)

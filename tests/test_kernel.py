@@ -24,17 +24,18 @@ from controllers.factory import make_controller
 from controllers.learning import LearningBounds, LearningConfig
 from controllers.lqr import LqrConfig
 from controllers.pid import PidConfig
-from twin import params, scenarios
-from twin.errors import UserError
-from twin.excitation import Chirp, Multisine, OpenLoopController, Prbs, Steps
-from twin.experiment import controller_for, effective_realism
-from twin.loop import run_loop
-from twin.physics import MujocoWarningError
-from twin.plant import Disturbance
-from twin.plants import make_plant
-from twin.recording import MemoryRecorder
-from twin.reference import AxisSignal, Reference
-from twin.sensors import Realism
+from twin.core import params
+from twin.sim import scenarios
+from twin.core.errors import UserError
+from twin.sim.excitation import Chirp, Multisine, OpenLoopController, Prbs, Steps
+from twin.sim.experiment import controller_for, effective_realism
+from twin.sim.loop import run_loop
+from twin.plants.mujoco_plant import MujocoWarningError
+from twin.plants.base import Disturbance
+from twin.plants.registry import make_plant
+from twin.core.recording import MemoryRecorder
+from twin.core.reference import AxisSignal, Reference
+from twin.plants.sensors import Realism
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = dict(rtol=1e-12, atol=1e-12)
@@ -154,11 +155,11 @@ def test_the_pid_integral_is_left_as_the_python_loop_leaves_it():
 
 
 def test_the_c_row_layout_is_the_loops():
-    from twin.kernel.loop import ROW_BASE, _V_CMD
-    from twin.loop import BASE_CHANNELS
+    from twin.sim.kernel.loop import ROW_BASE, _V_CMD
+    from twin.sim.loop import BASE_CHANNELS
     assert ROW_BASE == len(BASE_CHANNELS)
     assert list(BASE_CHANNELS[_V_CMD]) == ["v_cmd_p", "v_cmd_y"]
-    src = (ROOT / "twin" / "kernel" / "closed_loop.c").read_text()
+    src = (ROOT / "twin" / "sim" / "kernel" / "closed_loop.c").read_text()
     assert f"double* internals = row + {ROW_BASE};" in src
 
 
@@ -316,6 +317,6 @@ def test_without_a_compiler_runs_fall_back_to_python_and_compiled_is_refused(tmp
     assert p.returncode == 2
     assert "the compiled loop cannot run this" in p.stderr and "C compiler" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
-    p = subprocess.run([sys.executable, "-m", "twin.kernel", "build"], capture_output=True, text=True, cwd=ROOT,
+    p = subprocess.run([sys.executable, "-m", "twin.sim.kernel", "build"], capture_output=True, text=True, cwd=ROOT,
                        env={**os.environ, **env})
     assert p.returncode == 1 and "Runs use the Python loop" in p.stderr

@@ -18,12 +18,13 @@ import tomli_w
 from controllers import learning as L
 from controllers.base import Controller
 from controllers.learning import AxisLearning, LearningBounds, LearningConfig, LearningController
-from twin import params
-from twin.analytic import AnalyticPlant
-from twin.errors import UserError
-from twin.loop import run_loop
-from twin.plant import Disturbance, Measurement
-from twin.reference import AxisSignal, Reference
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.core.errors import UserError
+from twin.sim.loop import run_loop
+from twin.core.measurement import Measurement
+from twin.plants.base import Disturbance
+from twin.core.reference import AxisSignal, Reference
 
 DT = 1e-3
 # Table 1 numbers, written out for the hand computations below.
@@ -58,7 +59,7 @@ def test_eq10_control_input_by_hand(paper):
     # g^-1 = a1 (pitch), b1 (yaw); -f/g = -a2, -b2
     u_p = -a2 + A1 * (5.0 * 0.05 + 3.0 * 0.1 + 0.4 - 0.5)
     u_y = -b2 + b1 * (6.0 * -0.02 + 2.0 * 0.3 - 0.1 - 0.25)
-    from twin.analytic import f_g
+    from twin.core.equations import f_g
     f, g = f_g(paper, np.array([th, ps, thd, psd]))
     u = L.control_input(f, g, e1, e2, rdd, k1, k2, dh)
     np.testing.assert_allclose(u, [u_p, u_y], rtol=1e-12)
@@ -316,7 +317,7 @@ def test_set_config_keeps_the_learned_state(paper):
 
 def test_set_learned_overwrites_one_quantity_and_respects_bounds():
     from controllers.learning import LearningBounds, LearningConfig, LearningController
-    from twin import params as _params
+    from twin.core import params as _params
     ctl = LearningController(_params.load("paper"), 1e-3, LearningConfig())
     ctl.reset()
     ctl.set_learned("k2", "yaw", 7.5)

@@ -26,11 +26,11 @@ from mcap.records import Chunk, Message, MessageIndex
 from mcap.stream_reader import StreamReader
 
 from conftest import sigkill_logging_child
-from twin.errors import UserError
-from twin.log import McapRecorder, read_log, read_recording, recover
-from twin.log.reader import chunk_records, decompress
-from twin.log.schemas import CHANNELS_KEY, place, row_topics
-from twin.loop import BASE_CHANNELS
+from twin.core.errors import UserError
+from twin.io.log import McapRecorder, read_log, read_recording, recover
+from twin.io.log.reader import chunk_records, decompress
+from twin.io.log.schemas import CHANNELS_KEY, place, row_topics
+from twin.sim.loop import BASE_CHANNELS
 
 ROOT = Path(__file__).resolve().parents[1]
 CTRL = ["ctrl.k_p1", "ctrl.k_p2", "ctrl.k_y1", "ctrl.k_y2", "ctrl.dhat_p", "ctrl.dhat_y", "ctrl.c"]
@@ -158,7 +158,7 @@ def test_summary_statistics_and_crcs_as_the_mcap_package_reads_them(small_log):
                   "/aero/controller", "/aero/link", "/aero/other", "/tf"):
         assert counts[topic] == len(rows), topic
     assert counts["/log"] == len(events) and counts["/aero/scene"] == 1
-    assert names == ["aero-twin", "aero-twin.recording", "aero-twin.end"]
+    assert names == ["aero-twin", "aero-twin.core.recording", "aero-twin.end"]
     assert summary.statistics.message_end_time == int(round(rows[-1, 0] * 1e9))
     assert [m.log_time for m in state] == [int(round(t * 1e9)) for t in rows[:, 0]]
     assert [m.sequence for m in state] == list(range(len(rows)))
@@ -349,7 +349,7 @@ def test_a_stalled_loop_still_gets_its_rows_to_the_os_within_the_flush_interval(
 CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     rec = McapRecorder(sys.argv[1], writes_in_loop=sys.argv[2] == "in-loop")
     rec.begin(["t", "wall", "theta", "psi"], {"scenario": "kill"})
     print("ready", flush=True)
@@ -445,7 +445,7 @@ def test_every_path_of_the_foxglove_layout_exists_in_a_runs_log(tmp_path):
 
 
 def test_tf_laid_out_a_batch_at_a_time_is_the_message_protobuf_builds():
-    from twin.log import wellknown
+    from twin.io.log import wellknown
 
     ns = np.array([0, 1_000_000, 999_000_000, 59_999_000_000, 3_600_123_456_789], dtype=np.uint64)
     theta = np.array([0.0, 0.3, -1.2, np.nan, 0.7])

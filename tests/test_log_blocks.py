@@ -18,10 +18,10 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from conftest import sigkill_logging_child
-from twin.log import McapRecorder, read_log, read_recording, recover
-from twin.log.reader import chunk_records, decompress
-from twin.loop import BASE_CHANNELS
-from twin.recording import MemoryRecorder, record_block
+from twin.io.log import McapRecorder, read_log, read_recording, recover
+from twin.io.log.reader import chunk_records, decompress
+from twin.sim.loop import BASE_CHANNELS
+from twin.core.recording import MemoryRecorder, record_block
 
 ROOT = Path(__file__).resolve().parents[1]
 CHANNELS = list(BASE_CHANNELS) + ["ctrl.k_p1", "ctrl.k_p2", "ctrl.dhat_p", "link.rtt_s", "odd name!"]
@@ -225,7 +225,7 @@ def test_a_stalled_block_loop_still_gets_its_rows_to_the_os_within_the_flush_int
 CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     rec = McapRecorder(sys.argv[1], writes_in_loop=sys.argv[2] == "in-loop")
     rec.begin(["t", "wall", "theta", "psi"], {"scenario": "kill"})
     print("ready", flush=True)
@@ -253,7 +253,7 @@ def test_a_sigkilled_block_run_keeps_all_but_its_last_second(tmp_path, mode):
 # --- the encoding: /tf inside the step records, wide and interleaved topics ------------------------
 
 def test_tf_in_the_file_is_the_reference_block_encoding(row_file):
-    from twin.log import wellknown
+    from twin.io.log import wellknown
 
     path, rows = row_file
     col = {n: i for i, n in enumerate(CHANNELS)}
@@ -268,7 +268,7 @@ def test_tf_in_the_file_is_the_reference_block_encoding(row_file):
 
 
 def test_fixed_width_varints_are_the_byte_by_byte_definition():
-    from twin.log import wellknown
+    from twin.io.log import wellknown
 
     v = np.array([0, 1, 127, 128, 16383, 16384, 999_999_999, 2**28 - 1, 2**28, 2**35 - 1,
                   (2**64 - 1) // 10**9], dtype=np.uint64)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin import params
-from twin.analytic import AnalyticPlant
-from twin.loop import BASE_CHANNELS, run_loop
-from twin.reference import AxisSignal, Reference
-from twin.recording import MemoryRecorder
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.sim.loop import BASE_CHANNELS, run_loop
+from twin.core.reference import AxisSignal, Reference
+from twin.core.recording import MemoryRecorder
 
 
 class ConstantVolts:

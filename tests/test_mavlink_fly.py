@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from twin import scenarios
-from twin.experiment import run_scenario
-from twin.mavlink.fly import fly_scenario
+from twin.sim import scenarios
+from twin.sim.experiment import run_scenario
+from twin.io.mavlink.fly import fly_scenario
 
 #: What may differ between a fly run and an in-process run: how long it took, where it ran, the link.
 NOT_FIGURES = {"wall_time_s", "plant", "link"}
@@ -90,7 +90,7 @@ def test_fly_command_reproduces_run_command(tmp_path):
     assert_same_figures(s_fly, s_run)
     figs = [sorted(p.name for p in (tmp_path / d).glob("*.png")) for d in ("fly", "run")]
     assert figs[0] == figs[1] and figs[0]
-    from twin.log import read_recording
+    from twin.io.log import read_recording
     flown = read_recording(tmp_path / "fly" / "run.mcap")             # the controller's log, with the link
     assert flown.data.shape[0] == 1500 and "link.round_trip_s" in flown
     served = read_recording(tmp_path / "vehicle.mcap")                # the vehicle's own log

@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.errors import UserError
-from twin.mavlink import protocol as P
-from twin.mavlink import signing
-from twin.mavlink.frames import (ActuatorTargetMessage, FloatArrayMessage, FrameParser, join_double,
+from twin.core.errors import UserError
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink import signing
+from twin.io.mavlink.frames import (ActuatorTargetMessage, FloatArrayMessage, FrameParser, join_double,
                                  split_double, target_of)
-from twin.mavlink.links import parse_url
-from twin.mavlink.params import Param, ParamServer, ParamTable
-from twin.mavlink.router import Router
-from twin.mavlink.watchdog import CommandWatchdog, HeartbeatMonitor
-from twin.plant import Measurement
+from twin.io.mavlink.links import parse_url
+from twin.io.mavlink.param_protocol import Param, ParamServer, ParamTable
+from twin.io.mavlink.router import Router
+from twin.io.mavlink.watchdog import CommandWatchdog, HeartbeatMonitor
+from twin.core.measurement import Measurement
 
 
 def packer(sysid=1, compid=1, key=None, link_id=0):

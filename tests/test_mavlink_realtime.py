@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 
 from controllers.factory import make_controller
-from twin import params as paramsets
-from twin.loop import run_loop
-from twin.mavlink import protocol as P
-from twin.mavlink.links import open_channel, wait
-from twin.mavlink.remote_plant import RemotePlant, VehicleStopped
-from twin.mavlink.vehicle import Vehicle
-from twin.plants import make_plant
-from twin.reference import AxisSignal, Reference
+from twin.core import params as paramsets
+from twin.sim.loop import run_loop
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.links import open_channel, wait
+from twin.io.mavlink.remote_plant import RemotePlant, VehicleStopped
+from twin.io.mavlink.vehicle import Vehicle
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
 
 PAPER = paramsets.load("paper")
 RATE_HZ = 500.0
@@ -251,7 +251,7 @@ def test_sigint_on_fly_and_sigterm_on_the_vehicle_leave_zero_volts(tmp_path):
         watch_until(gcs, lambda s: s["armed"] is False)
         _, verr = vehicle.communicate(timeout=20)
         assert vehicle.returncode == 0 and "vehicle stopped: 0 V" in verr
-        from twin.log import read_recording
+        from twin.io.log import read_recording
         logs = sorted((tmp_path / "vehicle").glob("vehicle-*.mcap"))
         assert len(logs) == 1, logs                           # logged by default, one file per start
         served = read_recording(logs[0])                      # complete and readable after the SIGTERM

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin import params as paramsets
-from twin.errors import UserError
-from twin.loop import run_loop
-from twin.mavlink import protocol as P
-from twin.mavlink.frames import FrameParser
-from twin.mavlink.links import open_channel, wait
-from twin.mavlink.remote_plant import RemotePlant
-from twin.mavlink.vehicle import Vehicle
-from twin.plants import make_plant
-from twin.reference import AxisSignal, Reference
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.sim.loop import run_loop
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.frames import FrameParser
+from twin.io.mavlink.links import open_channel, wait
+from twin.io.mavlink.remote_plant import RemotePlant
+from twin.io.mavlink.vehicle import Vehicle
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
 
 PAPER = paramsets.load("paper")
 REF = Reference(AxisSignal("cos", math.radians(10), 1.0), AxisSignal("sin", math.radians(45), 0.25))
@@ -318,7 +318,7 @@ def await_message(ch, mtype, timeout=3.0, pump=None, where=None):
 
 def test_ground_station_sees_the_vehicle_and_the_controller_and_tunes_it():
     from controllers.learning import LearningController
-    from twin.mavlink.tunables import controller_table
+    from twin.io.mavlink.tunables import controller_table
     ctl = LearningController(paramsets.load("paper"), 1e-3)
     with socket_gcs() as (gcs, gcs_port):
         with vehicle_thread(gcs_port=gcs_port) as (veh, port):
@@ -392,7 +392,7 @@ def test_a_ground_station_over_a_serial_line(monkeypatch, use_pyserial):
     tty.setraw(master)
     try:
         with vehicle_thread(gcs_url=f"{os.ttyname(slave)},115200") as (veh, port):
-            from twin.mavlink.frames import FrameParser
+            from twin.io.mavlink.frames import FrameParser
             parser = FrameParser(stream=True)
             os.set_blocking(master, False)
 

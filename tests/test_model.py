@@ -1,8 +1,8 @@
 """models/aero.xml and scene.xml against Eqs. (1)-(3): mass matrix, bias, torque map, names, stepping.
 
 Every check compiles the one model file with a parameter set applied through MjSpec
-(:func:`twin.physics.build_model`) and compares MuJoCo's own quantities (``mj_fullM``,
-``qfrc_bias``, ``qfrc_passive``, ``qfrc_actuator``) with :mod:`twin.analytic`.
+(:func:`twin.plants.mujoco_plant.build_model`) and compares MuJoCo's own quantities (``mj_fullM``,
+``qfrc_bias``, ``qfrc_passive``, ``qfrc_actuator``) with :mod:`twin.core.equations`.
 """
 
 from __future__ import annotations
@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from conftest import no_gl
-from twin import analytic, params
-from twin.errors import UserError
-from twin.physics import (AxisMap, build_model, mass_matrix, model_path, model_xml, side_inertia,
+from twin.core import equations as analytic
+from twin.core import params
+from twin.core.errors import UserError
+from twin.plants.mujoco_plant import (AxisMap, build_model, mass_matrix, model_path, model_xml, side_inertia,
                           trim_volts)
 
 SETS = ("paper", "quanser", "estimated")
@@ -281,8 +282,8 @@ def test_models_are_found():
 FRAMING_CHECK = """
 import sys
 import mujoco, numpy as np
-from twin import params
-from twin.physics import AxisMap, build_model
+from twin.core import params
+from twin.plants.mujoco_plant import AxisMap, build_model
 m = build_model(params.load("paper"), scene=True)
 try:
     renderer = mujoco.Renderer(m, 480, 640)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin import params
-from twin.errors import UserError
+from twin.core import params
+from twin.core.errors import UserError
 
 
 @pytest.mark.parametrize("name", params.BUILTIN)

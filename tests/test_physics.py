@@ -15,12 +15,14 @@ import math
 import numpy as np
 import pytest
 
-from twin import analytic, params
-from twin.analytic import AnalyticPlant
-from twin.errors import UserError
-from twin.physics import MujocoPlant, MujocoWarningError, trim_volts
-from twin.plant import Disturbance, DisturbanceAuthorityWarning, Plant
-from twin.sensors import Realism
+from twin.core import equations as analytic
+
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.core.errors import UserError
+from twin.plants.mujoco_plant import MujocoPlant, MujocoWarningError, trim_volts
+from twin.plants.base import Disturbance, DisturbanceAuthorityWarning, Plant
+from twin.plants.sensors import Realism
 
 X0 = np.array([0.3, -0.2, 0.5, -0.4])
 
@@ -241,7 +243,7 @@ def test_accel_is_reported_unless_the_plant_is_told_not_to():
 
 def test_acceleration_disturbance_torque_is_the_mass_matrix_at_the_current_state():
     # M(q) d with MuJoCo's own mass matrix, computed at the state the step starts from.
-    from twin.physics import mass_matrix
+    from twin.plants.mujoco_plant import mass_matrix
     p = params.load("quanser")
     d = np.array([0.5, -0.3])
     mp = MujocoPlant(p, disturbance=Disturbance("acceleration", *d))

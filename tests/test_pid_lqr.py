@@ -15,12 +15,14 @@ from controllers.learning import LearningConfig
 from controllers.lqr import (CareError, LqrConfig, LqrController, design_lqr, linearize, solve_care,
                              steady_state_offset)
 from controllers.pid import PidConfig, PidController, design_pid
-from twin import analytic, params
-from twin.analytic import AnalyticPlant
-from twin.errors import UserError
-from twin.loop import run_loop
-from twin.plant import Disturbance, Measurement
-from twin.reference import AxisSignal, Reference
+from twin.core import equations as analytic
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.core.errors import UserError
+from twin.sim.loop import run_loop
+from twin.core.measurement import Measurement
+from twin.plants.base import Disturbance
+from twin.core.reference import AxisSignal, Reference
 
 SETS = ("paper", "estimated", "quanser")
 DT = 1e-3
@@ -34,7 +36,7 @@ def set_point(theta_deg, psi_deg):
 # -- LQR -----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", SETS)
 def test_linearization_matches_the_analytic_model(name):
-    """A, B are the Jacobians of twin.analytic's Eqs. (1)-(2) at theta = psi = 0, rest, 0 V."""
+    """A, B are the Jacobians of twin.core.equations's Eqs. (1)-(2) at theta = psi = 0, rest, 0 V."""
     p = params.load(name)
     A, B = linearize(p)
     x0, v0, h = np.zeros(4), np.zeros(2), 1e-6
@@ -207,7 +209,7 @@ def test_factory_refuses_an_unknown_name():
 
 
 def test_pid_tuned_live_re_places_the_poles_and_refuses_what_the_model_cannot_meet():
-    from twin.mavlink.tunables import controller_table
+    from twin.io.mavlink.tunables import controller_table
 
     paper = params.load("paper")
     pid = PidController(paper, 1e-3)
@@ -230,7 +232,7 @@ def test_pid_tuned_live_re_places_the_poles_and_refuses_what_the_model_cannot_me
 
 
 def test_lqr_tuned_live_is_a_new_riccati_design():
-    from twin.mavlink.tunables import controller_table
+    from twin.io.mavlink.tunables import controller_table
 
     paper = params.load("paper")
     lqr = LqrController(paper, 1e-3)

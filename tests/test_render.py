@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, no_gl, run_cli
-from twin import params, render
-from twin.errors import UserError
-from twin.recording import Recording
-from twin.video import parse_size
+from twin.core import params
+from twin.present import render
+from twin.core.errors import UserError
+from twin.core.recording import Recording
+from twin.present.video import parse_size
 
 SIZE = (640, 480)
 #: Pixels: how far a colour blob's centroid may sit from the projected site. The sites are the
@@ -212,7 +213,7 @@ def test_recording_params_prefer_logged_values(paper):
 # -- videos ------------------------------------------------------------------------------------------
 @pytest.mark.render
 def test_video_has_the_expected_frames_duration_and_content(gl, paper, tmp_path):
-    from twin.video import read_frames, read_video_info
+    from twin.present.video import read_frames, read_video_info
 
     rec = step_recording(seconds=1.0, step_at=0.5, low=math.radians(-30), high=math.radians(30))
     out = tmp_path / "step.mp4"
@@ -282,7 +283,7 @@ def test_snapshot_cli_writes_the_png(gl, tmp_path):
 
 @pytest.mark.render
 def test_render_cli_replays_an_mcap_log(gl, tmp_path):
-    from twin.video import read_video_info
+    from twin.present.video import read_video_info
 
     log = write_log(step_recording(seconds=1.5), tmp_path / "run.mcap")
     out = tmp_path / "run.mp4"
@@ -296,7 +297,7 @@ def test_render_cli_replays_an_mcap_log(gl, tmp_path):
 
 
 def write_log(rec, path):
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
 
     recorder = McapRecorder(path)
     recorder.begin(rec.channels, dict(rec.meta))
@@ -311,8 +312,8 @@ def test_camera_video_in_the_log_is_one_h264_access_unit_per_frame(gl, tmp_path)
     from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
     from mcap.reader import make_reader
 
-    from twin.log import read_recording
-    from twin.video import NAL_AUD, NAL_IDR, NAL_PPS, NAL_SPS, nal_units, read_video_info
+    from twin.io.log import read_recording
+    from twin.present.video import NAL_AUD, NAL_IDR, NAL_PPS, NAL_SPS, nal_units, read_video_info
 
     rec = step_recording(seconds=1.5)
     log = write_log(rec, tmp_path / "run.mcap")

@@ -10,13 +10,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from twin import params
-from twin.log import McapRecorder, read_log
-from twin.log.review import review_log, run_facts
-from twin.loop import run_loop
-from twin.plants import make_plant
-from twin.reference import AxisSignal, Reference
-from twin.summary import summarize
+from twin.core import params
+from twin.io.log import McapRecorder, read_log
+from twin.analysis.review import review_log, run_facts
+from twin.sim.loop import run_loop
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
+from twin.core.summary import summarize
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -141,11 +141,11 @@ def test_a_log_from_a_fly_run_holds_the_link_timing_and_reviews_to_the_flights_s
     """``fly`` over MAVLink on loopback against a lockstep analytic vehicle, logging to MCAP."""
     import threading
 
-    from twin import scenarios
-    from twin.mavlink import protocol as P
-    from twin.mavlink.fly import LINK_CHANNELS, fly_scenario
-    from twin.mavlink.links import open_channel
-    from twin.mavlink.vehicle import Vehicle
+    from twin.sim import scenarios
+    from twin.io.mavlink import protocol as P
+    from twin.io.mavlink.fly import LINK_CHANNELS, fly_scenario
+    from twin.io.mavlink.links import open_channel
+    from twin.io.mavlink.vehicle import Vehicle
 
     truth = params.load("paper")
     factory = lambda d, r: make_plant("analytic", truth, control_period=1e-3, disturbance=d, realism=r)  # noqa: E731

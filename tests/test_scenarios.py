@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from twin import scenarios
-from twin.errors import UserError
+from twin.sim import scenarios
+from twin.core.errors import UserError
 
 
 def test_case1_is_the_paper_section_4_1():

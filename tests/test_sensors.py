@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from twin import params
-from twin.analytic import AnalyticPlant
-from twin.sensors import AERO_ENCODER_COUNTS, Realism, RotorLag, SensorModel
+from twin.core import params
+from twin.plants.analytic import AnalyticPlant
+from twin.plants.sensors import AERO_ENCODER_COUNTS, Realism, RotorLag, SensorModel
 
 
 def test_quantized_angles_are_whole_counts():

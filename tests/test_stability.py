@@ -10,7 +10,7 @@ import pytest
 from controllers.learning import AxisLearning, LearningConfig, LearningController
 from controllers.stability import (StabilityWarning, axis_stability, check_stability, eq24_margin,
                                    routh_coefficients)
-from twin import params
+from twin.core import params
 
 
 def test_case_i_ii_margins_by_hand():

@@ -12,14 +12,16 @@ import warnings
 import numpy as np
 import pytest
 
-from twin import params, scenarios
+from twin.core import params
+
+from twin.sim import scenarios
 from twin.cli import main as cli_main
-from twin.errors import UserError
-from twin.experiment import controller_for
-from twin.loop import run_loop
-from twin.plants import make_plant
-from twin.summary import summarize
-from twin.sweep import (FIGURES, Variation, draw_sets, draw_values, parse_vary, run_sweep, worst_draws,
+from twin.core.errors import UserError
+from twin.sim.experiment import controller_for
+from twin.sim.loop import run_loop
+from twin.plants.registry import make_plant
+from twin.core.summary import summarize
+from twin.analysis.sweep import (FIGURES, Variation, draw_sets, draw_values, parse_vary, run_sweep, worst_draws,
                         write_outputs)
 
 VARY = [Variation("Jp", 0.2), Variation("Kpp", 0.3)]
@@ -190,7 +192,7 @@ def test_cli_refusals_are_one_sentence_and_exit_2(argv, says, tmp_path):
 
 @pytest.mark.parametrize("plant, controller", [("mujoco", "learning"), ("mujoco", "pid"), ("analytic", "lqr")])
 def test_the_batch_and_the_compiled_single_runs_give_the_same_figures(plant, controller):
-    """The two ways of running a chunk (twin.sweep.run_job): one batch, or one compiled run per draw."""
+    """The two ways of running a chunk (twin.analysis.sweep.run_job): one batch, or one compiled run per draw."""
     sc = scenarios.load("case1")
     runs = {engine: run_sweep(sc, controller, VARY, 5, seed=3, plant=plant, params="quanser", controller_params="paper",
                               duration=1.2, workers=1, engine=engine) for engine in ("batch", "compiled")}

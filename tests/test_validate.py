@@ -18,8 +18,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import analytic, params, validate
-from twin.physics import AxisMap, build_model
+from twin.core import equations as analytic
+
+from twin.core import params
+
+from twin.analysis import validate
+from twin.plants.mujoco_plant import AxisMap, build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 AERO_TWIN = ROOT / ".venv" / "bin" / "aero-twin"

@@ -13,7 +13,7 @@ import sys
 import warnings
 
 from twin import __version__
-from twin.errors import UserError
+from twin.core.errors import UserError
 
 #: Modules under twin.commands, in the order their commands appear in --help.
 COMMAND_MODULES = [

@@ -26,13 +26,13 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.bench import run_bench, table, write_json  # imports mujoco: not at CLI start (MUJOCO_GL)
+    from twin.analysis.bench import run_bench, table, write_json  # imports mujoco: not at CLI start (MUJOCO_GL)
 
     def say(text: str) -> None:
         if not args.quiet:
             print(f"bench: {text}", file=sys.stderr, flush=True)
 
-    from twin.experiment import out_file
+    from twin.sim.experiment import out_file
 
     out_file(args.json)                   # before minutes of measuring
     doc = run_bench(quick=args.quick, progress=say)

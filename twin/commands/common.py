@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from twin import params, scenarios
-from twin.errors import UserError
-from twin.plants import KINDS as PLANT_KINDS
+from twin.core import params
+
+from twin.sim import scenarios
+from twin.core.errors import UserError
+from twin.plants.registry import KINDS as PLANT_KINDS
 
 CONTROLLER_CHOICES = ("learning", "pid", "lqr")
 
@@ -65,8 +67,8 @@ def add_video_option(p: argparse.ArgumentParser, what: str) -> None:
 
 def write_video(recording, path, quiet: bool = False):
     """Replay ``recording`` into the MP4 ``path`` with a progress bar; returns the path."""
-    from twin.progress import Progress
-    from twin.render import render_recording
+    from twin.present.progress import Progress
+    from twin.present.render import render_recording
 
     bars = []
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
                                   command_line)
-from twin.experiment import mcap_log, out_dir, run_scenario
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.sim.experiment import mcap_log, out_dir, run_scenario
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 
 def register(sub) -> None:
@@ -31,9 +31,9 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
-    from twin.report import error_table
-    from twin.errors import UserError
+    from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.report import error_table
+    from twin.core.errors import UserError
     check_duration(args.duration)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in names if c not in CONTROLLER_CHOICES]

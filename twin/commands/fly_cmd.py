@@ -6,14 +6,14 @@ import argparse
 import signal
 import sys
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.experiment import out_dir
-from twin.mavlink.fly import fly_scenario
-from twin.mavlink.remote_plant import VehicleStopped
-from twin.mavlink.signing import load_key
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.sim.experiment import out_dir
+from twin.io.mavlink.fly import fly_scenario
+from twin.io.mavlink.remote_plant import VehicleStopped
+from twin.io.mavlink.signing import load_key
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
 
@@ -57,12 +57,12 @@ def _raise_interrupt(signum, frame):
 def _recorders(args, out):
     if args.no_log:
         return []
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     return [McapRecorder(out / "run.mcap", extra_meta={"command": "fly " + " ".join(sys.argv[2:])})]
 
 
 def main(args) -> int:
-    from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_duration(args.duration)
     sc = scenarios.load(args.scenario)
     key = load_key(args.signing_key) if args.signing_key else None

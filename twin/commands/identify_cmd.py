@@ -7,8 +7,10 @@ import json
 import math
 from pathlib import Path
 
-from twin import identify, params
-from twin.errors import UserError
+from twin.analysis import identify
+
+from twin.core import params
+from twin.core.errors import UserError
 
 
 def register(sub) -> None:
@@ -53,8 +55,8 @@ def _truth(meta: dict):
 def main(args) -> int:
     if not (math.isfinite(args.smoothing_ms) and args.smoothing_ms > 0):
         raise UserError(f"--smoothing-ms must be a positive number of milliseconds, got {args.smoothing_ms}.")
-    from twin.experiment import out_file
-    from twin.log import read_recording
+    from twin.sim.experiment import out_file
+    from twin.io.log import read_recording
 
     out = out_file(args.out)
     if args.json:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from twin.log.info import describe
-from twin.log.recover import recover
+from twin.io.log.info import describe
+from twin.io.log.recover import recover
 
 
 def register(sub) -> None:

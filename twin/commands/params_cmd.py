@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from twin import params
+from twin.core import params
 
 
 def register(sub) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from twin.render import CAMERAS, QUALITIES
+from twin.present.render import CAMERAS, QUALITIES
 
 
 def register(sub) -> None:
@@ -41,10 +41,10 @@ def register(sub) -> None:
 
 
 def _render(args) -> int:
-    from twin.log import read_recording
-    from twin.progress import Progress
-    from twin.render import CAMERA_TOPIC, add_camera_to_log, frame_count, loaded_opengl_platform, render_recording
-    from twin.video import parse_size
+    from twin.io.log import read_recording
+    from twin.present.progress import Progress
+    from twin.present.render import CAMERA_TOPIC, add_camera_to_log, frame_count, loaded_opengl_platform, render_recording
+    from twin.present.video import parse_size
 
     size = parse_size(args.size)
     recording = read_recording(args.file)

@@ -7,12 +7,12 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import add_engine_option
-from twin.errors import UserError
-from twin.experiment import CONTROLLERS, margins_dict, mcap_log, out_dir, run_scenario
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.core.errors import UserError
+from twin.sim.experiment import CONTROLLERS, margins_dict, mcap_log, out_dir, run_scenario
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 CASES = ("case1", "case2", "case3")
 
@@ -50,8 +50,8 @@ def _one(case: str, controller: str, plant: str, duration, log_dir, engine: str 
 
 
 def main(args) -> int:
-    from twin.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
-    from twin.report import write_report
+    from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.report import write_report
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}.")
     if args.jobs < 1:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from twin.log.review import review_log
+from twin.analysis.review import review_log
 
 
 def register(sub) -> None:
@@ -22,7 +22,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.experiment import out_dir
+    from twin.sim.experiment import out_dir
 
     out_dir(args.out)
     result = review_log(args.file, args.out)

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
                                   add_video_option, command_line, write_video)
-from twin.experiment import mcap_log, out_dir, run_scenario
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.sim.experiment import mcap_log, out_dir, run_scenario
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 
 def register(sub) -> None:
@@ -37,7 +37,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_duration(args.duration)
     sc = scenarios.load(args.scenario)
     out = out_dir(args.out)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import tomli_w
 
-from twin import scenarios
+from twin.sim import scenarios
 
 
 def register(sub) -> None:
@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 
 def _save(a) -> int:
-    from twin.experiment import out_file
+    from twin.sim.experiment import out_file
 
     scenarios.save(scenarios.load(a.name), out_file(a.output))
     print(f"wrote {a.output}")

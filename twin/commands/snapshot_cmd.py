@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from twin.render import CAMERAS, QUALITIES
+from twin.present.render import CAMERAS, QUALITIES
 
 
 def register(sub) -> None:
@@ -39,11 +39,11 @@ def register(sub) -> None:
 def _snapshot(args) -> int:
     import math
 
-    from twin import params
-    from twin.errors import UserError
-    from twin.render import loaded_opengl_platform, render_snapshot
-    from twin.units import rad
-    from twin.video import parse_size
+    from twin.core import params
+    from twin.core.errors import UserError
+    from twin.present.render import loaded_opengl_platform, render_snapshot
+    from twin.core.units import rad
+    from twin.present.video import parse_size
 
     for name in ("pitch", "yaw", "ref_pitch", "ref_yaw"):
         value = getattr(args, name)

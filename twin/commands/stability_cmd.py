@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import add_scenario
 from controllers.stability import check_stability
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.experiment import out_dir
-from twin.plants import KINDS as PLANTS
-from twin.errors import UserError
-from twin.progress import Progress
-from twin.sweep import ENGINES, EXECUTORS, parse_vary, run_sweep, write_outputs
+from twin.sim.experiment import out_dir
+from twin.plants.registry import KINDS as PLANTS
+from twin.core.errors import UserError
+from twin.present.progress import Progress
+from twin.analysis.sweep import ENGINES, EXECUTORS, parse_vary, run_sweep, write_outputs
 
 
 def register(sub) -> None:

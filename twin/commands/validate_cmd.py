@@ -6,9 +6,9 @@ import argparse
 import sys
 import warnings
 
-from twin import scenarios
-from twin.errors import UserError
-from twin.experiment import CONTROLLERS, out_dir
+from twin.sim import scenarios
+from twin.core.errors import UserError
+from twin.sim.experiment import CONTROLLERS, out_dir
 
 
 def register(sub) -> None:
@@ -49,7 +49,7 @@ def main(args) -> int:
     cases = () if args.cases.strip().lower() == "none" else tuple(c.strip() for c in args.cases.split(",") if c.strip())
     for c in cases:
         scenarios.load(c)  # refuses an unknown scenario before any work
-    from twin import validate
+    from twin.analysis import validate
 
     say = None if args.quiet else (lambda text: print(f"validate: {text}", file=sys.stderr, flush=True))
     out = out_dir(args.out)

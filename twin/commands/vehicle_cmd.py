@@ -9,13 +9,13 @@ import sys
 import time
 from pathlib import Path
 
-from twin import params as paramsets
-from twin.errors import UserError
-from twin.mavlink import protocol as P
-from twin.mavlink.links import open_channel
-from twin.mavlink.signing import load_key
-from twin.mavlink.vehicle import MODES, Vehicle
-from twin.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.links import open_channel
+from twin.io.mavlink.signing import load_key
+from twin.io.mavlink.vehicle import MODES, Vehicle
+from twin.io.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S
 
 BACKENDS = ("twin", "mujoco", "analytic", "quanser")
 DEFAULT_LISTEN = "udpin:127.0.0.1:14560"
@@ -88,10 +88,10 @@ def plant_factory(args):
         raise UserError(f"--rate must be a positive number of Hz up to 100000, got {args.rate}.")
     dt = 1.0 / args.rate
     if args.backend == "quanser":
-        from twin.hardware.quanser import QuanserConfig, QuanserPlant
+        from twin.plants.hardware.quanser import QuanserConfig, QuanserPlant
         plant = QuanserPlant(cfg=QuanserConfig(card_type=args.card, card_id=args.card_id), control_period=dt)
         return (lambda disturbance, realism: plant), False
-    from twin.plants import make_plant
+    from twin.plants.registry import make_plant
     kind = "analytic" if args.backend == "analytic" else "mujoco"
     true_params = paramsets.load(args.params)
     make_plant(kind, true_params, control_period=dt).close()     # fail now, in one sentence, if it cannot be built
@@ -121,7 +121,7 @@ def log_path(args) -> Path | None:
         if args.log:
             raise UserError("--log and --no-log contradict each other; give one.")
         return None
-    from twin.experiment import out_dir, out_file
+    from twin.sim.experiment import out_dir, out_file
 
     if args.log:
         return out_file(args.log)
@@ -160,9 +160,9 @@ def main(args) -> int:
             channels.append(open_channel(url, f"gcs{i}", *P.VEHICLE_ID, link_id=2 + i))
         recorder = None
         if mcap_path is not None:
-            from twin.log import McapRecorder
+            from twin.io.log import McapRecorder
             # lockstep waits for its controller anyway, so it writes its chunks itself (faster, see
-            # twin.log.writer); realtime must never pause a tick for a write, so a thread does.
+            # twin.io.log.writer); realtime must never pause a tick for a write, so a thread does.
             recorder = McapRecorder(mcap_path, extra_meta={"command": "vehicle " + " ".join(sys.argv[2:])},
                                     writes_in_loop=args.mode == "lockstep")
         vehicle = Vehicle(factory, control, channels[1:], mode=args.mode, simulated=simulated,

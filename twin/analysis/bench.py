@@ -1,0 +1,515 @@
+"""The benchmark: every figure of issue 8, measured side by side in one run (a benchmark, not a test).
+
+Each ratio is taken between two measurements made back to back in the same process, the best of a
+few interleaved repeats of each, so the load of a shared machine cancels as far as it can. Keys of
+the JSON (:func:`run_bench`), with the issue's targets:
+
+``single_run_ratio`` (<= 1.5)
+    A 60-s Case I run (MuJoCo twin, learning controller, paper set, no logging: :func:`run_loop`
+    from call to return, with its default engine, the compiled loop where it builds, as ``aero-twin
+    run`` has it) over a bare ``mj_step`` loop in Python of the same compiled model for the same
+    number of steps. Beside it in ``details.single_run``: the same run on the Python loop
+    (``python_loop_ratio``) and the steps as one ``mj_step(m, d, nstep)`` call, MuJoCo's own C loop
+    (``ratio_to_mujoco_c_loop``), so the figure can be read against both limits.
+``logging_overhead`` (<= 0.5)
+    The same run with a full-rate MCAP log (:class:`twin.io.log.McapRecorder`, closing included):
+    ``(with - without) / without``.
+``peer_speedup`` (>= 50)
+    The same closed loop on the analytic plant written as a python-control discrete-time nonlinear
+    system (``control.nlsys``, ``dt`` = 1 ms, numpy in its update function) and simulated by
+    ``control.input_output_response`` over the 1-ms grid, against the project's analytic run
+    (:class:`twin.plants.analytic.AnalyticPlant` in :func:`run_loop`). The peer integrates the same
+    discretization, so its trajectory equals the project's to round-off
+    (``details.peer.max_abs_state_diff``).
+``batch_efficiency`` (>= 0.7)
+    Closed-loop batch throughput at n = 1000 (:func:`twin.sim.batch.run_batch`, MuJoCo, learning) over
+    bare stepping of the same engine: the plant's own ``mujoco.batch.Batch`` (same models, same
+    threads) stepped one control period per ``step()`` call in a loop with nothing else, controls
+    held at zero; both on one thread.
+``batch_rollout_seconds_per_s``
+    Simulated rollout-seconds per wall second of the closed-loop batch for n = 1, 100, 1000.
+``controller_update_us``
+    Microseconds per ``update()`` of each controller, replaying the measurements of a Case I run.
+``mavlink_lockstep_realtime_factor`` (>= 10), ``mavlink_realtime_p99_latency_ms`` (<= 2)
+    From :mod:`twin.analysis.bench_mavlink` (a vehicle process on loopback).
+``render_fps`` (>= 60)
+    From :func:`twin.present.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
+
+A figure that cannot be measured here is ``null`` with the reason in ``unavailable``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from twin.core import params as paramsets
+from twin.sim import scenarios
+from twin.core.errors import UserError
+
+TARGETS = {
+    "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
+    "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
+    "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
+}
+
+
+def machine() -> dict:
+    """What the figures were measured on."""
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import control
+
+    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(), "numpy": np.__version__,
+            "mujoco": mujoco.__version__, "python_control": control.__version__, "platform": platform.platform(),
+            "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None}
+
+
+def _case1():
+    sc = scenarios.load("case1")
+    return sc, paramsets.load(sc.params), paramsets.load(sc.controller_params)
+
+
+def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto") -> tuple[float, object]:
+    """Wall seconds of :func:`run_loop` (call to return) for Case I with the learning controller.
+
+    ``engine`` as in :func:`run_loop`; ``auto``, what ``aero-twin run`` uses, is the compiled loop
+    wherever it can be built (the loop's ``loop_engine`` metadata says which ran).
+    """
+    from twin.sim.experiment import controller_for
+    from twin.sim.loop import run_loop
+    from twin.plants.registry import make_plant
+
+    sc, truth, belief = _case1()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plant = make_plant(plant_kind, truth, control_period=sc.control_period, disturbance=sc.disturbance,
+                           realism=sc.realism)
+        ctrl = controller_for(sc, "learning", belief, sc.control_period)
+    try:
+        start = time.perf_counter()
+        res = run_loop(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state, recorders=recorders,
+                       engine=engine)
+        return time.perf_counter() - start, res
+    finally:
+        plant.close()
+
+
+def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
+    """Wall seconds of ``mj_step`` on the model the MuJoCo plant steps, for the same step count.
+
+    ``in_c=False``: a Python loop of ``mj_step`` calls (the issue's baseline). ``in_c=True``: one
+    ``mj_step(model, data, nstep)`` call, MuJoCo's own C loop, the physics with no Python between
+    steps (a detail beside the baseline).
+    """
+    from twin.plants.mujoco_plant import dynamics_model
+
+    _, truth, _ = _case1()
+    model = dynamics_model(truth, 1e-3)  # what MujocoPlant steps (no visual elements), so the ratio is fair
+    data = mujoco.MjData(model)
+    steps = int(round(seconds / 1e-3))
+    step = mujoco.mj_step
+    start = time.perf_counter()
+    if in_c:
+        step(model, data, steps)
+    else:
+        for _ in range(steps):
+            step(model, data)
+    return time.perf_counter() - start
+
+
+def single_run(seconds: float, repeats: int) -> dict:
+    """``single_run_ratio`` and ``logging_overhead``: bare loop, run, logged run, interleaved."""
+    from twin.sim.experiment import mcap_log
+
+    _, truth, _ = _case1()
+    bare, bare_c, plain, logged, python = [], [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap"
+        for _ in range(repeats):
+            bare.append(_bare_mj_step(seconds))
+            bare_c.append(_bare_mj_step(seconds, in_c=True))
+            wall, res = _loop_time("mujoco", seconds)
+            plain.append(wall)
+            logged.append(_loop_time("mujoco", seconds, mcap_log(path)(truth))[0])  # as `run` logs
+            python.append(_loop_time("mujoco", seconds, engine="python")[0])
+        size = path.stat().st_size
+    b, c, p, g, py = min(bare), min(bare_c), min(plain), min(logged), min(python)
+    steps = int(round(seconds / 1e-3))
+    us = steps / 1e6
+    return {"seconds": seconds, "steps": steps, "engine": res.recording.meta["loop_engine"],
+            "bare_mj_step_s": b, "bare_mj_step_in_c_s": c, "run_s": p, "logged_run_s": g, "python_loop_run_s": py,
+            "bare_us_per_step": b / us, "bare_in_c_us_per_step": c / us, "run_us_per_step": p / us,
+            "logged_us_per_step": g / us, "python_loop_us_per_step": py / us, "log_bytes": size,
+            "single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b,
+            "logging_overhead": (g - p) / p}
+
+
+# -- the python-control peer -------------------------------------------------------------------------
+def peer_system(sc, truth, belief):
+    """Case I's closed loop (analytic plant, learning law) as a python-control discrete-time system.
+
+    State (15): plant ``(theta, psi, theta_dot, psi_dot)``, the law's ``k1``, ``k2``, ``d_hat`` (2
+    each), the previous rate error and acceleration-error filter (2 each), and a "primed" flag.
+    Inputs (6): ``r``, ``r_dot``, ``r_ddot`` (pitch, yaw). Output: the plant state. The update is
+    written directly in numpy, as a python-control user would: Eq. (10) and (3) on the belief, RK4
+    of Eqs. (1)-(2) on the truth with the voltages clamped and the acceleration disturbance as
+    ``M(q) d``, then the Euler steps of Eqs. (15)-(16).
+    """
+    import control
+
+    from controllers.learning import filter_coefficient
+
+    cfg, dt = sc.learning, sc.control_period
+    if cfg.accel_source != "filtered-difference" or cfg.filter_errors or cfg.bounds is not None:
+        raise ValueError("the peer implements the plain filtered-difference law only")
+    beta = filter_coefficient(cfg.accel_filter_hz, dt)
+    k1des = np.array([cfg.pitch.k1_des, cfg.yaw.k1_des])
+    k2des = np.array([cfg.pitch.k2_des, cfg.yaw.k2_des])
+    al1 = np.array([cfg.pitch.alpha_1, cfg.yaw.alpha_1])
+    al2 = np.array([cfg.pitch.alpha_2, cfg.yaw.alpha_2])
+    ald = np.array([cfg.pitch.alpha_d, cfg.yaw.alpha_d])
+    Kb_inv = np.linalg.inv(belief.K)
+    Kt = truth.K
+    d = sc.disturbance
+    dist = np.array([d.pitch, d.yaw]) if d.active else np.zeros(2)
+
+    def model(p, th, thd, psd):
+        s, c = np.sin(th), np.cos(th)
+        ml2 = p.m * p.l_cm ** 2
+        a1, b1 = p.Jp + ml2, p.Jy + ml2 * c * c
+        a2 = -p.m * p.g * p.l_cm * c - p.Ksp * th - p.Dp * thd - ml2 * psd * psd * s * c
+        b2 = -p.Dy * psd + 2.0 * ml2 * psd * thd * s * c
+        return a1, b1, a2, b2
+
+    def xdot(x, torque):
+        a1, b1, a2, b2 = model(truth, x[0], x[2], x[3])
+        return np.array([x[2], x[3], (torque[0] + a2) / a1, (torque[1] + b2) / b1])
+
+    def update(t, x, u, params):
+        q = x[0:4]
+        k1, k2, dh, e2_prev, y_prev, primed = x[4:6], x[6:8], x[8:10], x[10:12], x[12:14], x[14]
+        r, rd, rdd = u[0:2], u[2:4], u[4:6]
+        e1, e2 = r - q[0:2], rd - q[2:4]
+        e2dot = y_prev + beta * ((e2 - e2_prev) / dt - y_prev) if primed > 0.5 else np.zeros(2)
+        c = e2dot + k2des * e2 + k1des * e1
+        a1, b1, a2, b2 = model(belief, q[0], q[2], q[3])
+        f, g = np.array([a2 / a1, b2 / b1]), np.array([1.0 / a1, 1.0 / b1])
+        volts = Kb_inv @ ((-f + k1 * e1 + k2 * e2 + rdd - dh) / g)
+        volts = np.clip(volts, -truth.v_max, truth.v_max)
+        ta1, tb1, _, _ = model(truth, q[0], q[2], q[3])
+        torque = Kt @ volts + (np.array([ta1, tb1]) * dist if t >= d.start_s else 0.0)
+        h1 = xdot(q, torque)
+        h2 = xdot(q + 0.5 * dt * h1, torque)
+        h3 = xdot(q + 0.5 * dt * h2, torque)
+        h4 = xdot(q + dt * h3, torque)
+        q_next = q + dt / 6.0 * (h1 + 2 * h2 + 2 * h3 + h4)
+        return np.concatenate([q_next, k1 + dt * al1 * c * e1, k2 + dt * al2 * c * e2, dh - dt * ald * c,
+                               e2, e2dot, [1.0]])
+
+    def output(t, x, u, params):
+        return x[0:4]
+
+    return control.nlsys(update, output, states=15, inputs=6, outputs=4, dt=dt, name="aero_case1_learning")
+
+
+def peer(seconds: float, repeats: int) -> dict:
+    """``peer_speedup``: the python-control closed loop against the project's analytic run."""
+    import control
+
+    sc, truth, belief = _case1()
+    steps = int(round(seconds / sc.control_period))
+    T = np.arange(steps) * sc.control_period
+    U = np.empty((6, steps))
+    for k, t in enumerate(T):
+        r, rd, rdd = sc.reference.at(t)
+        U[:, k] = np.concatenate([r, rd, rdd])
+    cfg = sc.learning
+    x0 = np.concatenate([sc.initial_state, [cfg.pitch.k1_0, cfg.yaw.k1_0, cfg.pitch.k2_0, cfg.yaw.k2_0,
+                                            cfg.pitch.d_hat_0, cfg.yaw.d_hat_0], np.zeros(5)])
+    sys = peer_system(sc, truth, belief)
+    peer_s, own_s, python_s = [], [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        resp = control.input_output_response(sys, T, U, x0, return_states=True)
+        peer_s.append(time.perf_counter() - start)
+        wall, res = _loop_time("analytic", seconds)
+        own_s.append(wall)
+        python_s.append(_loop_time("analytic", seconds, engine="python")[0])
+    rec = res.recording
+    own = np.stack([rec["theta"], rec["psi"], rec["theta_dot"], rec["psi_dot"]])
+    diff = float(np.max(np.abs(resp.states[0:4, :steps] - own[:, :steps])))
+    a, b, py = min(peer_s), min(own_s), min(python_s)
+    return {"seconds": seconds, "steps": steps, "engine": rec.meta["loop_engine"], "peer_s": a,
+            "project_analytic_s": b, "project_python_loop_s": py,
+            "peer_us_per_step": a / steps * 1e6, "project_us_per_step": b / steps * 1e6,
+            "project_python_loop_us_per_step": py / steps * 1e6,
+            "max_abs_state_diff": diff, "peer_speedup": a / b, "peer_speedup_over_python_loop": a / py}
+
+
+# -- the batch ---------------------------------------------------------------------------------------
+def batch(steps_by_n: dict[int, int], repeats: int = 1) -> dict:
+    """Closed-loop batch throughput for each n, and bare stepping of the same batch at the largest.
+
+    Parameters
+    ----------
+    steps_by_n : dict
+        Control steps (1 ms each) to run for each batch size n.
+    repeats : int
+        Interleaved repeats of each measurement; the best (shortest) counts.
+
+    Returns
+    -------
+    dict
+        ``per_n[str(n)]``: steps, closed-loop wall time (s), rollout-seconds per second and us per
+        rollout-step; at the largest n also the bare stepping's time and us per rollout-step (the
+        plant's :class:`mujoco.batch.Batch` stepped ``n_substeps`` physics steps per call, one call
+        per control period, nothing else). ``batch_efficiency`` = bare time / closed-loop time.
+    """
+    from twin.sim.batch import make_batch_controller, make_batch_plant, run_batch
+
+    sc, truth, belief = _case1()
+    out = {"per_n": {}}
+    largest = max(steps_by_n)
+    for n, steps in steps_by_n.items():
+        seconds = steps * sc.control_period
+        plant = make_batch_plant("mujoco", [truth] * n, control_period=sc.control_period, disturbance=sc.disturbance,
+                                 realism=sc.realism)
+        ctrl = make_batch_controller("learning", belief, sc.control_period, n, learning=sc.learning)
+        closed = bare = math.inf
+        try:
+            for _ in range(max(1, repeats)):
+                res = run_batch(plant, ctrl, sc.reference, seconds, initial_state=sc.initial_state)
+                closed = min(closed, res.wall_time_s)
+                if n == largest:
+                    plant.reset(sc.initial_state)  # controls and disturbance torque zero
+                    step, nstep = plant.batch.step, plant.n_substeps
+                    start = time.perf_counter()
+                    for _ in range(steps):
+                        step(nstep=nstep)
+                    bare = min(bare, time.perf_counter() - start)
+            engine = {"engine": "mujoco.batch", "per_rollout": plant.per_rollout, "threads": plant.threads}
+        finally:
+            plant.close()
+        entry = {"steps": steps, "wall_s": closed, "rollout_seconds_per_s": n * seconds / closed,
+                 "us_per_rollout_step": closed / (n * steps) * 1e6, **engine}
+        if n == largest:
+            entry["bare_s"] = bare
+            entry["bare_us_per_rollout_step"] = bare / (n * steps) * 1e6
+            out["batch_efficiency"] = bare / closed
+            out["efficiency_n"] = n
+        out["per_n"][str(n)] = entry
+    return out
+
+
+# -- controllers -------------------------------------------------------------------------------------
+def controller_updates(seconds: float, repeats: int) -> dict:
+    """Microseconds per ``update()`` of each controller over the measurements of a Case I run."""
+    from controllers.factory import make_controller
+    from twin.core.measurement import Measurement
+
+    sc, truth, belief = _case1()
+    _, res = _loop_time("analytic", seconds)
+    rec = res.recording
+    meas = [Measurement(t, np.array(a), np.array(w), accel=np.zeros(2)) for t, a, w in
+            zip(rec.t, np.stack([rec["meas_theta"], rec["meas_psi"]], 1), np.stack([rec["meas_theta_dot"],
+                                                                                     rec["meas_psi_dot"]], 1))]
+    refs = [sc.reference.at(t) for t in rec.t]
+    out = {}
+    for name in ("learning", "pid", "lqr"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ctrl = make_controller(name, belief, sc.control_period, learning=sc.learning)
+        best = math.inf
+        for _ in range(repeats):
+            ctrl.reset()
+            update = ctrl.update
+            start = time.perf_counter()
+            for m, ref in zip(meas, refs):
+                update(m.t, m, ref)
+            best = min(best, time.perf_counter() - start)
+        out[name] = best / len(meas) * 1e6
+    return out
+
+
+# -- the other engineers' figures -----------------------------------------------------------------------
+def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
+    """The MAVLink figures from :mod:`twin.analysis.bench_mavlink`, best of ``repeats`` runs each (highest
+    lockstep factor, lowest p99 latency), as for the other figures; ``(figures, unavailable reasons)``.
+
+    Every run is kept in the details; a run that fails (a failsafe on a loaded machine, say) is
+    listed with its reason and the figure comes from the others.
+    """
+    try:
+        from twin.io.mavlink import bench as mb
+    except ImportError as exc:
+        reason = f"twin.analysis.bench_mavlink is not importable ({exc})"
+        return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason}
+    figures, missing, details = {}, {}, {}
+    for key, fn, field_name, best in (("mavlink_lockstep_realtime_factor", "lockstep_realtime_factor",
+                                       "realtime_factor", max),
+                                      ("mavlink_realtime_p99_latency_ms", "realtime_latency", "latency_p99_ms", min)):
+        if not hasattr(mb, fn):
+            missing[key] = f"twin.analysis.bench_mavlink has no {fn}()"
+            continue
+        runs, failures = [], []
+        for _ in range(repeats):
+            try:
+                doc = getattr(mb, fn)(seconds)
+            except (UserError, RuntimeError, OSError, TimeoutError, ValueError) as exc:
+                failures.append(f"{fn}() failed: {exc}")
+                continue
+            if doc.get(field_name) is None:
+                failures.append(f"{fn}() returned no {field_name}")
+                continue
+            runs.append(doc)
+        if runs:
+            chosen = best(runs, key=lambda d: d[field_name])
+            figures[key] = chosen[field_name]
+            details[fn] = dict(chosen, runs=[d[field_name] for d in runs], failed_runs=failures)
+        else:
+            figures[key] = None
+            missing[key] = "; ".join(failures) or f"{fn}() did not run"
+    figures["_details"] = details
+    return figures, missing
+
+
+def render(seconds: float) -> tuple[float | None, dict, str | None]:
+    """``render_fps`` from :func:`twin.present.render.measure_render_fps`; ``(fps, details, reason if null)``."""
+    try:
+        from twin.present import render as rd
+    except ImportError as exc:
+        return None, {}, f"twin.present.render is not importable ({exc})"
+    if not hasattr(rd, "measure_render_fps"):
+        return None, {}, "twin.present.render has no measure_render_fps()"
+    try:
+        b = rd.measure_render_fps(seconds=seconds)
+    except (UserError, RuntimeError, OSError, ImportError) as exc:
+        return None, {}, f"measure_render_fps() failed: {exc}"
+    return float(b.fps), {"frames": b.frames, "wall_s": b.wall_s, "backend": b.backend, "size": list(b.size),
+                          "quality": b.quality, "seconds_of_video": seconds}, None
+
+
+# -- the whole benchmark -----------------------------------------------------------------------------
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+    """Measure every figure; ``quick`` shortens each (a smoke run: the figures are then rough).
+
+    Returns
+    -------
+    dict
+        The keys of the module docstring, ``targets``, ``unavailable`` (reasons for nulls),
+        ``details`` (the raw times) and ``machine``.
+    """
+    say = progress or (lambda text: None)
+    seconds = 2.0 if quick else 60.0
+    repeats = 1 if quick else 3
+    out: dict = {"quick": quick, "machine": machine()}
+    unavailable: dict = {}
+    details: dict = {}
+    start = time.perf_counter()
+
+    say(f"single run: {seconds:g} s of Case I on MuJoCo, bare / plain / logged, {repeats}x")
+    s = single_run(seconds, repeats)
+    details["single_run"] = s
+    out["single_run_ratio"] = s["single_run_ratio"]
+    out["logging_overhead"] = s["logging_overhead"]
+
+    say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
+    p = peer(seconds, repeats)
+    details["peer"] = p
+    out["peer_speedup"] = p["peer_speedup"]
+
+    steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
+    say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
+    b = batch(steps_by_n, repeats)
+    details["batch"] = b
+    out["batch_efficiency"] = b["batch_efficiency"]
+    out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
+
+    say("controllers: update() over a Case I run")
+    out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
+
+    say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
+    mv, missing = mavlink(2.0 if quick else 10.0, repeats)
+    details["mavlink"] = mv.pop("_details", {})
+    out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
+    out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
+    unavailable.update(missing)
+
+    say("render: offscreen frames and H.264")
+    fps, rdet, reason = render(2.0 if quick else 10.0)
+    out["render_fps"] = fps
+    details["render"] = rdet
+    if reason:
+        unavailable["render_fps"] = reason
+
+    out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
+    out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items()}
+    out["unavailable"] = unavailable
+    out["details"] = details
+    out["bench_wall_s"] = time.perf_counter() - start
+    return out
+
+
+def _met(value, op: str, target: float):
+    if value is None:
+        return None
+    return bool(value <= target) if op == "<=" else bool(value >= target)
+
+
+def table(doc: dict) -> str:
+    """The figures as a plain-text table (what ``aero-twin bench`` prints and the README shows)."""
+    rows = [("figure", "measured", "target", "")]
+
+    def fmt(x):
+        return "null" if x is None else f"{x:.3g}"
+
+    for key in ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
+        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for n, v in doc.get("batch_rollout_seconds_per_s", {}).items():
+        rows.append((f"batch_rollout_seconds_per_s[n={n}]", fmt(v), "", ""))
+    for name, v in doc.get("controller_update_us", {}).items():
+        rows.append((f"controller_update_us[{name}]", fmt(v), "", ""))
+    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    w = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["  ".join(r[i].ljust(w[i]) for i in range(4)).rstrip() for r in rows]
+    lines.insert(1, "  ".join("-" * w[i] for i in range(3)))
+    m = doc["machine"]
+    lines.append("")
+    lines.append(f"machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, numpy {m['numpy']}, "
+                 f"MuJoCo {m['mujoco']}, python-control {m['python_control']}"
+                 + (" (quick run: rough figures)" if doc.get("quick") else ""))
+    for key, why in doc.get("unavailable", {}).items():
+        lines.append(f"{key}: null, {why}")
+    return "\n".join(lines)
+
+
+def _mark(met) -> str:
+    return "" if met is None else ("met" if met else "missed")
+
+
+def write_json(doc: dict, path: Path) -> Path:
+    """Write ``doc`` as indented JSON (atomic)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,603 @@
+"""Monte-Carlo robustness: one controller, many draws of the plant's true parameters.
+
+``aero-twin sweep`` varies named parameters of the twin's true set (``--vary Jp=20%``: each draw
+takes ``Jp`` uniformly in ``[0.8, 1.2]`` times its nominal value, independently of the others),
+while the controller keeps believing its own set, unchanged: the question the paper's "robust to
+variation in system parameters" raises. Every draw is one rollout of the batch engine
+(:mod:`twin.sim.batch`, ``--engine batch``) or one compiled single run (:mod:`twin.sim.kernel`,
+``--engine compiled``, the default where the compiled loop builds: faster on both plants, see
+docs/performance.md §3); either way each row of the table is the run ``aero-twin run`` would
+make with that draw's parameters.
+
+Draws are made in the parent process from ``--seed`` (column by column, in the order the
+``--vary`` options are given), so the table does not depend on the executor or the number of
+workers. ``local`` runs chunks of draws on a process pool (all cores by default); ``ray`` sends the
+same chunks as Ray tasks to an existing cluster (``--ray-address``, or ``RAY_ADDRESS``, or a local
+instance if neither names one). A nominal rollout (no variation) runs as one more rollout of the
+first chunk and is in the summary for comparison.
+
+Outputs in ``--out``: ``draws.csv`` (one row per draw: the varied values in SI units, then the
+figures of :func:`twin.sim.batch.run_batch`), ``summary.json`` (the set-up, statistics of every figure,
+the worst draws), ``error_distribution.png``, ``worst_draws.png`` (the error histories of the worst
+draws, re-run one by one through :func:`twin.sim.loop.run_loop`) and ``error_vs_parameters.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import re
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.core.params import FIELDS, UNITS, ParamSet
+from twin.sim.scenarios import Scenario
+
+EXECUTORS = ("local", "ray")
+#: How each chunk of draws runs: the batch engine (:mod:`twin.sim.batch`, mujoco.batch), or one compiled
+#: single run per draw (:mod:`twin.sim.kernel`); ``auto`` takes the compiled loop where it builds.
+ENGINES = ("auto", "batch", "compiled")
+#: Figures written per draw, in column order, after the varied parameters.
+FIGURES = ("rms_error_deg_total", "rms_error_deg_pitch", "rms_error_deg_yaw", "max_abs_error_deg_pitch",
+           "max_abs_error_deg_yaw", "max_abs_voltage_pitch", "max_abs_voltage_yaw", "saturation_fraction",
+           "failed", "fail_time_s")
+_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([^%\s]+)\s*%\s*$")
+
+
+@dataclass(frozen=True)
+class Variation:
+    """One varied parameter: ``name`` drawn uniformly within ``±fraction`` of its nominal value.
+
+    Attributes
+    ----------
+    name : str
+        A field of :class:`twin.core.params.ParamSet`.
+    fraction : float
+        Relative half-width, in (0, 1): ``0.2`` for ``20%``.
+    """
+
+    name: str
+    fraction: float
+
+
+def parse_vary(text: str) -> Variation:
+    """``"Jp=20%"`` -> ``Variation("Jp", 0.2)``.
+
+    Raises
+    ------
+    UserError
+        For a malformed option, an unknown parameter or a percentage outside (0, 100).
+    """
+    m = _VARY.match(text)
+    if not m:
+        raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20%.")
+    name, pct = m.group(1), m.group(2)
+    if name not in FIELDS:
+        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(FIELDS)}).")
+    try:
+        value = float(pct)
+    except ValueError:
+        raise UserError(f"--vary '{text}': '{pct}' is not a number of percent.") from None
+    if not (math.isfinite(value) and 0.0 < value < 100.0):
+        raise UserError(f"--vary '{text}': the percentage must be above 0 and below 100, got {pct}.")
+    return Variation(name, value / 100.0)
+
+
+def draw_values(nominal: ParamSet, variations: list[Variation], n: int, seed: int) -> np.ndarray:
+    """The varied values of ``n`` draws, shape ``(n, len(variations))``, SI units.
+
+    Column ``j`` is ``nominal * (1 + f_j * u)`` with ``u`` uniform on [-1, 1], drawn from
+    ``numpy.random.default_rng(seed)`` column after column.
+
+    Raises
+    ------
+    UserError
+        For a parameter whose nominal value is 0 (a percentage of it varies nothing) or a repeat.
+    """
+    names = [v.name for v in variations]
+    for v in variations:
+        if names.count(v.name) > 1:
+            raise UserError(f"--vary names '{v.name}' more than once.")
+        if getattr(nominal, v.name) == 0.0:
+            raise UserError(f"--vary {v.name}: its nominal value in the '{nominal.name}' set is 0, "
+                            f"so a percentage of it varies nothing.")
+    rng = np.random.default_rng(seed)
+    out = np.empty((n, len(variations)))
+    for j, v in enumerate(variations):
+        out[:, j] = getattr(nominal, v.name) * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
+    return out
+
+
+def draw_sets(nominal: ParamSet, variations: list[Variation], values: np.ndarray, plant: str) -> list[ParamSet]:
+    """One validated :class:`ParamSet` per row of ``values`` (named ``<nominal>-draw<i>``).
+
+    Raises
+    ------
+    UserError
+        If a draw is not a valid set (for the MuJoCo plant also: no rigid beam has its inertias).
+    """
+    from twin.plants.mujoco_plant import side_inertia
+
+    sets = []
+    for i, row in enumerate(values):
+        changes = {v.name: float(x) for v, x in zip(variations, row)}
+        try:
+            p = nominal.replace(**changes)
+            if plant == "mujoco":
+                side_inertia(p)
+        except UserError as exc:
+            raise UserError(f"draw {i} ({', '.join(f'{k}={x:.6g}' for k, x in changes.items())}) is not a valid "
+                            f"parameter set: {exc}") from None
+        sets.append(dataclasses.replace(p, name=f"{nominal.name}-draw{i}"))
+    return sets
+
+
+# -- running chunks of draws -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """A chunk of draws to run as one batch (picklable: sent to a process or a Ray task)."""
+
+    indices: tuple
+    sets: tuple
+    scenario: Scenario
+    controller: str
+    plant: str
+    belief: ParamSet
+    duration: float
+    engine: str = "batch"
+
+
+def run_job(job: Job) -> tuple[tuple, dict]:
+    """Run one chunk; returns ``(indices, metrics)`` with the metrics of :func:`twin.sim.batch.run_batch`.
+
+    ``job.engine`` ``batch``: the chunk is one batch of :mod:`twin.sim.batch`. ``compiled``: each draw is
+    a single run of :func:`twin.sim.loop.run_loop` (the compiled loop where the worker can build it,
+    else the Python one) and its figures are computed from its recording by :func:`run_metrics`,
+    with the batch's definitions; the two agree to round-off (``tests/test_sweep.py``).
+    """
+    if job.engine == "compiled":
+        return job.indices, _single_runs(job)
+    # imported here, not at the top: the batch engine imports mujoco, which must not happen when the
+    # CLI starts (a bad MUJOCO_GL would then crash every command, not just a render)
+    from twin.sim.batch import make_batch_controller, make_batch_plant, run_batch
+    sc = job.scenario
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plant = make_batch_plant(job.plant, list(job.sets), control_period=sc.control_period,
+                                 disturbance=sc.disturbance, realism=sc.realism)
+        ctrl = make_batch_controller(job.controller, job.belief, sc.control_period, len(job.sets),
+                                     learning=sc.learning)
+        try:
+            res = run_batch(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state)
+        finally:
+            plant.close()
+    m = res.metrics
+    m["rms_error_deg_total"] = np.hypot(m["rms_error_deg_pitch"], m["rms_error_deg_yaw"])
+    return job.indices, m
+
+
+def _single_runs(job: Job) -> dict:
+    """The figures of each draw of ``job``, one compiled single run each, stacked as the batch's."""
+    from controllers.factory import make_controller
+    from twin.sim.loop import run_loop
+    from twin.plants.mujoco_plant import MujocoWarningError
+    from twin.plants.registry import make_plant
+    from twin.core.recording import MemoryRecorder
+    sc = job.scenario
+    per_draw = []
+    for p in job.sets:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            plant = make_plant(job.plant, p, control_period=sc.control_period, disturbance=sc.disturbance,
+                               realism=sc.realism)
+            ctrl = make_controller(job.controller, job.belief, sc.control_period, learning=sc.learning)
+        memory = MemoryRecorder()     # keeps the rows before a failure, which run_loop then raises
+        failed = False
+        try:
+            run_loop(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state, recorders=[memory],
+                     meta={"v_max": plant.v_max})
+        except (MujocoWarningError, ValueError):
+            failed = True             # a diverging draw, as the batch marks one: figures of what ran
+        finally:
+            plant.close()
+        keys = list(ctrl.internals())
+        per_draw.append(run_metrics(memory.recording, sc.control_period, failed, keys))
+    return {k: np.array([m[k] for m in per_draw]) for k in per_draw[0]}
+
+
+def run_metrics(recording, control_period: float, failed: bool, internal_keys) -> dict:
+    """A single run's figures under the names and definitions of :func:`twin.sim.batch.run_batch` (floats).
+
+    The figures of a completed run are :func:`twin.core.summary.summarize`'s (the ones ``aero-twin run``
+    writes); a failed run keeps its maxima over the rows that ran, and its RMS error and saturation
+    are NaN, as the batch reports a failed rollout.
+
+    Parameters
+    ----------
+    recording : twin.core.recording.Recording
+        The rows that ran (all of them, or those before the failure), with ``v_max`` in its metadata.
+    control_period : float
+        s; a failed run's ``fail_time_s`` is the time of its first missing row.
+    failed : bool
+        The run stopped at the step after its last row (non-finite voltages, a MuJoCo failure).
+    internal_keys : sequence of str
+        The controller's internals, reported as ``final_<key>`` (the last row's; NaN without rows).
+    """
+    from twin.core.summary import summarize
+    rows = recording.data.shape[0]
+    nan = math.nan
+    s = summarize(recording, 0.0) if rows else {}
+
+    def axes(key, ok=True):   # summarize's {'pitch', 'yaw'} (None where not finite) as two floats
+        d = s.get(key) if ok else None
+        return [nan if d is None or d.get(ax) is None else float(d[ax]) for ax in ("pitch", "yaw")]
+    rms = axes("rms_error_deg", not failed)
+    max_err = axes("max_abs_error_deg") if rows else [0.0, 0.0]
+    max_v = axes("max_abs_voltage") if rows else [0.0, 0.0]
+    sat = s.get("saturation_fraction") if not failed else None
+    out = {"rms_error_deg_pitch": rms[0], "rms_error_deg_yaw": rms[1],
+           "max_abs_error_deg_pitch": max_err[0], "max_abs_error_deg_yaw": max_err[1],
+           "max_abs_voltage_pitch": max_v[0], "max_abs_voltage_yaw": max_v[1],
+           "saturation_fraction": nan if sat is None else float(sat), "failed": float(failed),
+           "fail_time_s": rows * control_period if failed else nan}
+    for key in internal_keys:
+        out["final_" + key] = float(recording["ctrl." + key][-1]) if rows else nan
+    out["rms_error_deg_total"] = float(np.hypot(out["rms_error_deg_pitch"], out["rms_error_deg_yaw"]))
+    return out
+
+
+def resolve_engine(engine: str) -> str:
+    """``batch`` or ``compiled`` for the sweep's ``engine`` (``auto``: compiled where the kernel builds)."""
+    if engine not in ENGINES:
+        raise UserError(f"unknown sweep engine '{engine}' (choose from {', '.join(ENGINES)}).")
+    if engine != "auto":
+        return engine
+    from twin.sim.kernel import KernelUnavailable, load
+    try:
+        load()
+    except KernelUnavailable:
+        return "batch"
+    return "compiled"
+
+
+def chunks(n: int, workers: int) -> list[range]:
+    """Split ``n`` draws into about four chunks per worker (for a live progress bar), at most 250 each."""
+    size = max(1, min(250, math.ceil(n / max(1, 4 * workers))))
+    return [range(i, min(n, i + size)) for i in range(0, n, size)]
+
+
+def _execute_local(jobs: list[Job], workers: int, done: Callable[[tuple, dict], None]) -> None:
+    if workers <= 1 or len(jobs) == 1:
+        for job in jobs:
+            done(*run_job(job))
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: MuJoCo and numpy may hold threads in the parent.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(run_job, job) for job in jobs]
+        for fut in as_completed(futures):
+            done(*fut.result())
+
+
+def _execute_ray(jobs: list[Job], address: str | None, done: Callable[[tuple, dict], None]) -> None:
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report leaves the machine
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address is None:
+        # A local instance: Ray then takes the loopback address as the node's and binds its servers
+        # there, instead of the machine's outward address (read when ray is first imported).
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    try:
+        import ray
+    except ImportError:
+        raise UserError("--executor ray needs Ray, the optional extra 'ray': pip install 'aero-twin[ray]'.") from None
+    started = not ray.is_initialized()
+    if started:
+        try:
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(_node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise UserError(f"--executor ray: cannot reach the Ray cluster at {address or 'a local instance'} "
+                            f"({exc}).") from None
+    try:
+        task = ray.remote(run_job)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            done(*ray.get(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# -- the sweep -----------------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    """A finished sweep.
+
+    Attributes
+    ----------
+    values : ndarray (n, k)
+        The varied parameters of each draw, SI units.
+    metrics : dict of ndarray (n,)
+    nominal : dict of float
+        The figures of the nominal rollout.
+    summary : dict
+        What ``summary.json`` holds.
+    files : dict of Path
+    """
+
+    values: np.ndarray
+    metrics: dict
+    nominal: dict
+    summary: dict
+    files: dict = field(default_factory=dict)
+
+
+def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int, seed: int, *,
+              plant: str = "mujoco", params: str | None = None, controller_params: str | None = None,
+              duration: float | None = None, executor: str = "local", workers: int | None = None,
+              ray_address: str | None = None, progress: Callable[[float, str], None] | None = None,
+              engine: str = "auto") -> SweepResult:
+    """Run ``n`` draws of the true parameters through ``sc`` with ``controller``.
+
+    Parameters
+    ----------
+    sc : Scenario
+    controller : {'learning', 'pid', 'lqr'}
+    variations : list of Variation
+    n : int
+        Number of draws.
+    seed : int
+        Seed of the draws.
+    plant : {'mujoco', 'analytic'}
+    params, controller_params : str, optional
+        The nominal true set and the belief (default: the scenario's).
+    duration : float, optional
+        Seconds per rollout (default: the scenario's).
+    executor : {'local', 'ray'}
+    workers : int, optional
+        Processes for ``local`` (default: all cores).
+    ray_address : str, optional
+        Address of the Ray cluster for ``ray``.
+    progress : callable, optional
+        ``progress(draws_done, note)``.
+    engine : {'auto', 'batch', 'compiled'}
+        How each chunk runs (:func:`run_job`): ``auto`` is ``compiled`` where the compiled loop
+        builds (faster on both plants, docs/performance.md §3), else ``batch``. The figures agree to
+        round-off either way.
+
+    Raises
+    ------
+    UserError
+        For a bad choice or value, named.
+    """
+    if sc.excitation is not None:
+        raise UserError(f"scenario '{sc.name}' is an open-loop excitation; a sweep needs a closed-loop scenario.")
+    if not variations:
+        raise UserError("a sweep needs at least one --vary NAME=PERCENT%.")
+    if n < 1:
+        raise UserError(f"--n must be a positive number of draws, got {n}.")
+    if executor not in EXECUTORS:
+        raise UserError(f"unknown executor '{executor}' (choose from {', '.join(EXECUTORS)}).")
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise UserError(f"--workers must be at least 1, got {workers}.")
+    engine = resolve_engine(engine)
+    nominal = paramsets.load(params or sc.params)
+    belief = paramsets.load(controller_params or sc.controller_params)
+    duration = float(duration or sc.duration_s)
+    values = draw_values(nominal, variations, n, seed)
+    sets = draw_sets(nominal, variations, values, plant)
+    parts = chunks(n, workers)
+    # The nominal set rides along as one more rollout of the first chunk (index -1).
+    jobs = [Job((-1,) * (j == 0) + tuple(r), (nominal,) * (j == 0) + tuple(sets[i] for i in r), sc, controller,
+                plant, belief, duration, engine) for j, r in enumerate(parts)]
+    metrics: dict = {}
+    nominal_metrics: dict = {}
+    count = [0]
+
+    def done(indices, m):
+        idx = np.asarray(indices)
+        draws = idx >= 0
+        if not draws.all():
+            nominal_metrics.update({k: float(v[~draws][0]) for k, v in m.items()})
+        for k, v in m.items():
+            metrics.setdefault(k, np.full(n, np.nan))[idx[draws]] = v[draws]
+        count[0] += int(draws.sum())
+        if progress is not None:
+            progress(count[0], f"{count[0]}/{n} draws")
+
+    start = time.perf_counter()
+    if executor == "ray":
+        _execute_ray(jobs, ray_address, done)
+    else:
+        _execute_local(jobs, workers, done)
+    wall = time.perf_counter() - start
+    summary = summarize_sweep(sc, controller, plant, nominal, belief, variations, values, metrics, nominal_metrics,
+                              n=n, seed=seed, duration=duration, executor=executor,
+                              workers=workers if executor == "local" else None, wall=wall)
+    summary["engine"] = engine
+    return SweepResult(values, metrics, nominal_metrics, summary)
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"count": 0}
+    q = np.percentile(x, [5, 50, 95])
+    return {"count": int(x.size), "mean": float(x.mean()), "std": float(x.std()), "min": float(x.min()),
+            "p05": float(q[0]), "p50": float(q[1]), "p95": float(q[2]), "max": float(x.max())}
+
+
+def worst_draws(metrics: dict, k: int = 5) -> list[int]:
+    """Indices of the ``k`` draws with the largest total RMS error (failed draws first)."""
+    score = np.where(metrics["failed"] > 0, np.inf, np.nan_to_num(metrics["rms_error_deg_total"], nan=np.inf))
+    return [int(i) for i in np.argsort(-score, kind="stable")[:k]]
+
+
+def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, metrics, nominal_metrics, *,
+                    n, seed, duration, executor, workers, wall) -> dict:
+    """The content of ``summary.json`` (JSON-ready; angles in degrees, voltages in volts)."""
+    figures = [k for k in FIGURES if k in metrics] + [k for k in metrics if k.startswith("final_")]
+    worst = worst_draws(metrics)
+    return {
+        "scenario": sc.name, "controller": controller, "plant": plant, "params": nominal.name,
+        "controller_params": belief.name, "duration_s": duration, "n": int(n), "seed": int(seed),
+        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": getattr(nominal, v.name),
+                          "unit": UNITS[v.name], "min_drawn": float(values[:, j].min()),
+                          "max_drawn": float(values[:, j].max())} for j, v in enumerate(variations)},
+        "executor": executor, "workers": workers, "wall_time_s": wall,
+        "failed": int(np.sum(metrics["failed"] > 0)),
+        "nominal": {k: _json_float(nominal_metrics.get(k)) for k in figures},
+        "statistics": {k: _stats(metrics[k]) for k in figures if k not in ("failed", "fail_time_s")},
+        "worst_draws": [dict(draw=i, **{v.name: float(values[i, j]) for j, v in enumerate(variations)},
+                             **{k: _json_float(metrics[k][i]) for k in FIGURES if k in metrics}) for i in worst],
+    }
+
+
+def _json_float(x):
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# -- writing -------------------------------------------------------------------------------------------
+def write_table(path: Path, variations: list[Variation], values: np.ndarray, metrics: dict) -> Path:
+    """``draws.csv``: ``draw``, the varied parameters (SI), then :data:`FIGURES` and ``final_*``."""
+    figures = [k for k in FIGURES if k in metrics] + [k for k in metrics if k.startswith("final_")]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["draw"] + [v.name for v in variations] + figures)
+        for i in range(values.shape[0]):
+            w.writerow([i] + [repr(float(x)) for x in values[i]] + [repr(float(metrics[k][i])) for k in figures])
+    return path
+
+
+def write_outputs(result: SweepResult, sc: Scenario, controller: str, plant: str, variations: list[Variation],
+                  out: Path, params: str | None = None, controller_params: str | None = None) -> dict:
+    """Write the table, the summary and the figures to ``out``; returns the paths by kind."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"table": write_table(out / "draws.csv", variations, result.values, result.metrics)}
+    title = f"{sc.name}, {controller} on {plant}, {result.values.shape[0]} draws"
+    files["error_distribution"] = distribution_figure(result.metrics, result.nominal, out / "error_distribution.png",
+                                                      title)
+    files["error_vs_parameters"] = parameter_figure(variations, result.values, result.metrics,
+                                                    out / "error_vs_parameters.png", title)
+    worst = worst_draws(result.metrics)
+    nominal = paramsets.load(params or sc.params)
+    belief = paramsets.load(controller_params or sc.controller_params)
+    sets = draw_sets(nominal, variations, result.values[worst], plant)
+    files["worst_draws"] = worst_figure(sc, controller, plant, belief, sets, worst, result.summary["duration_s"],
+                                        out / "worst_draws.png", title)
+    result.summary["files"] = {k: p.name for k, p in files.items()}
+    path = out / "summary.json"
+    path.write_text(json.dumps(result.summary, indent=2) + "\n")
+    files["summary"] = path
+    result.files = files
+    return files
+
+
+# -- figures (degrees: an edge) -------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
+def distribution_figure(metrics: dict, nominal: dict, path: Path, title: str) -> Path:
+    """Histograms of the RMS tracking error (second half) on pitch and yaw, the nominal draw marked."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, key, label in ((axes[0], "rms_error_deg_pitch", "pitch"), (axes[1], "rms_error_deg_yaw", "yaw")):
+        x = metrics[key][np.isfinite(metrics[key])]
+        if x.size:
+            ax.hist(x, bins=min(50, max(5, int(np.sqrt(x.size)))), color="tab:blue", alpha=0.8)
+        if nominal.get(key) is not None and math.isfinite(nominal[key]):
+            ax.axvline(nominal[key], color="black", linestyle="--", linewidth=1.2, label="nominal")
+            ax.legend(fontsize=8)
+        ax.ticklabel_format(axis="x", useOffset=False)
+        ax.set_xlabel(f"RMS {label} error, 2nd half [deg]")
+        ax.set_ylabel("draws")
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{title}: error distribution", fontsize=10)
+    return _save(fig, path)
+
+
+def parameter_figure(variations: list[Variation], values: np.ndarray, metrics: dict, path: Path, title: str) -> Path:
+    """The RMS errors of every draw against each varied parameter (one panel per parameter)."""
+    plt = _plt()
+    k = len(variations)
+    cols = min(3, k)
+    rows = math.ceil(k / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False)
+    for j, v in enumerate(variations):
+        ax = axes[j // cols][j % cols]
+        ax.scatter(values[:, j], metrics["rms_error_deg_pitch"], s=6, color="tab:blue", alpha=0.6, label="pitch")
+        ax.scatter(values[:, j], metrics["rms_error_deg_yaw"], s=6, color="tab:red", alpha=0.6, label="yaw")
+        ax.set_xlabel(f"{v.name} [{UNITS[v.name]}] (±{100 * v.fraction:g} %)")
+        ax.set_ylabel("RMS error, 2nd half [deg]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    for j in range(k, rows * cols):
+        axes[j // cols][j % cols].set_visible(False)
+    fig.suptitle(f"{title}: error against each varied parameter", fontsize=10)
+    return _save(fig, path)
+
+
+def worst_figure(sc: Scenario, controller: str, plant: str, belief: ParamSet, sets: list[ParamSet], draws: list[int],
+                 duration: float, path: Path, title: str) -> Path:
+    """Tracking errors over time of the worst draws, each re-run alone through :func:`twin.sim.loop.run_loop`."""
+    from twin.sim.experiment import controller_for
+    from twin.sim.loop import run_loop
+    from twin.plants.registry import make_plant
+    from twin.core.units import deg
+
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for p, i in zip(sets, draws):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            single = make_plant(plant, p, control_period=sc.control_period, disturbance=sc.disturbance,
+                                realism=sc.realism)
+            try:
+                rec = run_loop(single, controller_for(sc, controller, belief, sc.control_period), sc.reference,
+                               duration, initial_state=sc.initial_state).recording
+            except (ValueError, RuntimeError):  # a draw that fails alone too: nothing to draw
+                continue
+            finally:
+                single.close()
+        axes[0].plot(rec.t, deg(rec["err_theta"]), linewidth=1.0, label=f"draw {i}")
+        axes[1].plot(rec.t, deg(rec["err_psi"]), linewidth=1.0, label=f"draw {i}")
+    axes[0].set_ylabel("pitch error [deg]")
+    axes[1].set_ylabel("yaw error [deg]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=5, loc="upper right")
+    axes[0].set_title(f"{title}: worst draws", fontsize=10)
+    return _save(fig, path)

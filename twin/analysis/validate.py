@@ -1,0 +1,956 @@
+"""The analytic model (Eqs. (1)-(2)) against the MuJoCo physics: where they agree, and by how much not.
+
+Four parts, each computed from runs made here, none from stored numbers:
+
+1. **Instantaneous** (:func:`instantaneous`): at random states and voltages, MuJoCo's acceleration
+   (``mj_forward``'s ``qacc``) against :func:`twin.core.equations.accel`, split into the mass matrix
+   (``mj_fullM`` against ``diag(a1, b1)``), the bias forces (``qfrc_passive - qfrc_bias`` against
+   ``(a2, b2)``) and the input map (actuator moments, which include the gear, times the actuator
+   gain, against ``K``). Each sample is also taken at zero pitch, where the two must agree to
+   round-off.
+2. **Trajectories** (:func:`trajectories`): the same voltage profiles (steps, chirps) through both
+   plants, compared point by point, and the time step halved twice (1, 0.5, 0.25 ms) to measure
+   each plant's convergence order against its own finest step; plus the paper's closed-loop Cases
+   I-III through :func:`twin.sim.experiment.run_scenario` on both plants.
+3. **Limits** (:func:`limits`): where the analytic model stops describing the physics: the rotor
+   geometry away from zero pitch, rotor lag, encoder quantization, the stiffness of Quanser's set.
+4. **Report** (:func:`write_report`): ``report.json``, ``report.md`` and PNG figures.
+
+The one structural difference. The rotors sit on the beam, so their reaction and thrust torques
+about the vertical (yaw) axis are the beam-frame torques times ``cos(theta)``; the paper's Eq. (3)
+uses ``K @ V`` at every pitch. The pitch row is exact at every angle (the pitch axis turns with the
+beam). :func:`accel_rotor_geometry` is the analytic model with that factor put back: MuJoCo must
+match it to round-off everywhere, which shows the factor is the whole difference.
+
+Relative errors, per sample. The acceleration: ``|a_mj - a_an| / |s|`` (2-norms over the two
+axes), where ``s = ((|u_p| + |a2|) / a1, (|u_y| + |b2|) / b1)`` is the size of the terms that make
+up each acceleration (``u = K V``); dividing by ``|a_an|`` itself would blow up wherever the input
+torque happens to cancel the bias forces (that ratio is also reported, as
+``max_rel_error_vs_accel_norm``). With this scale the yaw part of the error is at most
+``1 - cos(theta)``. The mass matrix: Frobenius norm of the difference over that of ``diag(a1,
+b1)``; the bias forces and each row of the input map: 2-norm of the difference over that of the
+analytic value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from twin.core import equations as analytic
+from twin.plants.analytic import AnalyticPlant
+
+from twin.core import params as paramsets
+from twin.sim.excitation import Chirp, ExcitedController, OpenLoopController, Steps
+from twin.sim.loop import run_loop
+from twin.plants.mujoco_plant import AxisMap, build_model, mass_matrix
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
+from twin.plants.sensors import AERO_ENCODER_COUNTS, Realism
+from twin.core.units import deg, rad
+
+# -- thresholds, each with its reason ------------------------------------------------------------
+#: Acceptance of issue 7: agreement at zero pitch, relative.
+ZERO_PITCH_TOL = 1e-9
+#: Same standard for every term that the derivation says is exact at every pitch (mass matrix,
+#: bias forces, pitch row of the input map, yaw row after the cos(theta) factor).
+TERM_TOL = 1e-9
+#: MuJoCo against the analytic model with the rotor geometry, along a 10 s trajectory: both are
+#: RK4 with the same step, so anything above round-off accumulated over 1e4 steps is a modelling
+#: difference. rad.
+GEOMETRY_TRAJECTORY_TOL_RAD = 1e-9
+#: A plant at 1 ms has converged in time step when it is within this of its own 0.25 ms run, rad
+#: (a thousandth of the pitch encoder's resolution, 3.1e-3 rad).
+CONVERGED_TOL_RAD = 1e-6
+#: Below this, differences between step sizes are round-off and carry no convergence order, rad.
+ROUND_OFF_FLOOR_RAD = 1e-12
+#: The analytic model "describes the physics" of an effect while the effect changes the response
+#: by less than this fraction of the motion's peak (or, for torques, of the analytic torque).
+MODEL_TOLS = (0.01, 0.05)
+#: Closed-loop Cases I-III: the analytic plant stands in for MuJoCo when their angles differ by
+#: less than one count of the AERO's pitch encoder, RMS, deg (360/2048: what the hardware resolves).
+CLOSED_LOOP_RMS_TOL_DEG = 360.0 / AERO_ENCODER_COUNTS[0]
+
+PHYSICS_STEPS_S = (1e-3, 5e-4, 2.5e-4)
+CONTROL_PERIOD_S = 1e-3
+
+
+# == 1. instantaneous ============================================================================
+def input_map(model: mujoco.MjModel, data: mujoco.MjData, axes: AxisMap) -> np.ndarray:
+    """Generalized torque per volt, rows (pitch, yaw), columns (V_p, V_y), N m/V, at ``data``'s last forward.
+
+    MuJoCo's ``actuator_moment`` (sparse, one row per actuator) already contains the gear; a
+    motor's force is ``gainprm[0] * ctrl``.
+    """
+    dense = np.zeros((model.nu, model.nv))
+    for i in range(model.nu):
+        adr, nnz = data.moment_rowadr[i], data.moment_rownnz[i]
+        dense[i, data.moment_colind[adr:adr + nnz]] = data.actuator_moment[adr:adr + nnz]
+    dense *= model.actuator_gainprm[:, :1]
+    return dense[:, axes.dof].T
+
+
+@dataclass
+class MujocoTerms:
+    """MuJoCo's dynamics at one state, in (pitch, yaw) order."""
+
+    accel: np.ndarray        # (2,) rad/s^2
+    mass: np.ndarray         # (2, 2) kg m^2
+    bias: np.ndarray         # (2,) N m: qfrc_passive - qfrc_bias, the right-hand side's a2, b2
+    input_map: np.ndarray    # (2, 2) N m/V
+    actuator: np.ndarray     # (2,) N m: qfrc_actuator
+
+
+def mujoco_terms(model, data, axes: AxisMap, x, volts) -> MujocoTerms:
+    """Put the state ``x`` and voltages into ``data``, run ``mj_forward`` and read the terms."""
+    mujoco.mj_resetData(model, data)
+    data.qpos[axes.qpos] = x[:2]
+    data.qvel[axes.dof] = x[2:]
+    data.ctrl[:] = volts
+    mujoco.mj_forward(model, data)
+    return MujocoTerms(accel=data.qacc[axes.dof].copy(), mass=mass_matrix(model, data, axes),
+                       bias=(data.qfrc_passive - data.qfrc_bias)[axes.dof].copy(),
+                       input_map=input_map(model, data, axes), actuator=data.qfrc_actuator[axes.dof].copy())
+
+
+def accel_rotor_geometry(p: paramsets.ParamSet, x, volts, tau=0.0):
+    """Eqs. (1)-(2) with the rotors' yaw torque times ``cos(theta)`` (the rotors turn with the beam), rad/s^2."""
+    x = np.asarray(x, dtype=float)
+    u = analytic.input_torque(p, volts)
+    missing = np.stack([np.zeros_like(u[..., 1]), (np.cos(x[..., 0]) - 1.0) * u[..., 1]], axis=-1)
+    return analytic.accel(p, x, volts, tau + missing)
+
+
+def term_scale(p: paramsets.ParamSet, x, volts) -> np.ndarray:
+    """Size of the terms of each acceleration, ``((|u_p| + |a2|) / a1, (|u_y| + |b2|) / b1)``, rad/s^2."""
+    u = analytic.input_torque(p, volts)
+    a1, b1 = analytic.inertia(p, x[0])
+    a2, b2 = analytic.bias(p, x)
+    return np.array([(abs(u[0]) + abs(a2)) / a1, (abs(u[1]) + abs(b2)) / b1])
+
+
+def _rel(diff, ref, floor=1e-300):
+    return np.linalg.norm(diff) / max(np.linalg.norm(ref), floor)
+
+
+@dataclass
+class InstantResult:
+    """Per-sample relative errors of MuJoCo against the analytic model (see the module docstring)."""
+
+    params: str
+    states: np.ndarray               # (n, 4)
+    volts: np.ndarray                # (n, 2)
+    accel: np.ndarray                # (n,) full acceleration, at the sampled pitch, over the term scale
+    accel_vs_norm: np.ndarray        # (n,) the same over |a_an|
+    accel_zero_pitch: np.ndarray     # (n,) the same samples with theta = 0
+    accel_geometry: np.ndarray       # (n,) against accel_rotor_geometry
+    mass: np.ndarray                 # (n,)
+    bias: np.ndarray                 # (n,)
+    input_pitch_row: np.ndarray      # (n,)
+    input_yaw_row: np.ndarray        # (n,) against K's yaw row
+    input_yaw_row_cos: np.ndarray    # (n,) against cos(theta) * K's yaw row
+    actuator_consistency: np.ndarray  # (n,) qfrc_actuator against input_map @ V
+
+    def summary(self, bin_deg: float = 10.0) -> dict:
+        """JSON-ready figures: maxima, and the error binned by pitch angle."""
+        th = deg(self.states[:, 0])
+        lim = math.ceil(np.max(np.abs(th)) / bin_deg) * bin_deg
+        edges = np.arange(-lim, lim + bin_deg / 2, bin_deg)
+        bins = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            sel = (th >= lo) & (th < hi)
+            if not sel.any():
+                continue
+            c = rad(0.5 * (lo + hi))
+            bins.append({"pitch_deg": [float(lo), float(hi)], "samples": int(sel.sum()),
+                         "max_rel_error": float(self.accel[sel].max()),
+                         "median_rel_error": float(np.median(self.accel[sel])),
+                         "max_rel_error_yaw_input_torque": float(self.input_yaw_row[sel].max()),
+                         "one_minus_cos_at_bin_edge": float(1 - math.cos(rad(max(abs(lo), abs(hi))))),
+                         "one_minus_cos_at_centre": float(1 - math.cos(c))})
+        return {
+            "params": self.params, "samples": int(len(self.accel)),
+            "pitch_range_deg": float(np.max(np.abs(th))), "rate_range_rad_s": float(np.max(np.abs(self.states[:, 2:]))),
+            "max_rel_error_at_zero_pitch": float(self.accel_zero_pitch.max()),
+            "max_rel_error": float(max(self.accel.max(), self.accel_zero_pitch.max())),
+            "max_rel_error_vs_accel_norm": float(self.accel_vs_norm.max()),
+            "relative_to": "acceleration terms (|K V| + |bias|) / inertia per axis, 2-norm",
+            "max_rel_error_against_rotor_geometry": float(self.accel_geometry.max()),
+            "terms": {
+                "mass_matrix_max_rel_error": float(self.mass.max()),
+                "bias_forces_max_rel_error": float(self.bias.max()),
+                "input_map_pitch_row_max_rel_error": float(self.input_pitch_row.max()),
+                "input_map_yaw_row_max_rel_error": float(self.input_yaw_row.max()),
+                "input_map_yaw_row_vs_cos_theta_max_rel_error": float(self.input_yaw_row_cos.max()),
+                "qfrc_actuator_vs_input_map_max_rel_error": float(self.actuator_consistency.max()),
+            },
+            "error_vs_pitch": bins,
+        }
+
+
+def sample_states(n: int, rng: np.random.Generator, pitch_max: float, rate_max: float, v_max: float):
+    """``n`` states (theta within ±pitch_max, psi within ±pi, rates within ±rate_max) and voltages within ±v_max."""
+    x = np.column_stack([rng.uniform(-pitch_max, pitch_max, n), rng.uniform(-math.pi, math.pi, n),
+                         rng.uniform(-rate_max, rate_max, (n, 2))])
+    v = rng.uniform(-v_max, v_max, (n, 2))
+    return x, v
+
+
+def instantaneous(p: paramsets.ParamSet, n: int = 2000, seed: int = 0, pitch_max: float = rad(60.0),
+                  rate_max: float = 3.0) -> InstantResult:
+    """MuJoCo against Eqs. (1)-(2) at ``n`` random states and voltages (and the same at zero pitch).
+
+    Parameters
+    ----------
+    p : ParamSet
+    n : int
+        Samples.
+    seed : int
+    pitch_max : float
+        Pitch range, rad (default 60 deg).
+    rate_max : float
+        Rate range on both axes, rad/s.
+    """
+    model = build_model(p)
+    data = mujoco.MjData(model)
+    axes = AxisMap.of(model)
+    x, v = sample_states(n, np.random.default_rng(seed), pitch_max, rate_max, p.v_max)
+    keys = ("accel", "accel_vs_norm", "accel_zero_pitch", "accel_geometry", "mass", "bias", "input_pitch_row",
+            "input_yaw_row", "input_yaw_row_cos", "actuator_consistency")
+    out = {k: np.empty(n) for k in keys}
+    K = p.K
+    for i in range(n):
+        xi, vi = x[i], v[i]
+        mj = mujoco_terms(model, data, axes, xi, vi)
+        a_an = analytic.accel(p, xi, vi)
+        a1, b1 = analytic.inertia(p, xi[0])
+        a2, b2 = analytic.bias(p, xi)
+        scale = term_scale(p, xi, vi)
+        out["accel"][i] = _rel(mj.accel - a_an, scale)
+        out["accel_vs_norm"][i] = _rel(mj.accel - a_an, a_an)
+        out["accel_geometry"][i] = _rel(mj.accel - accel_rotor_geometry(p, xi, vi), scale)
+        out["mass"][i] = _rel(mj.mass - np.diag([a1, b1]), np.diag([a1, b1]))
+        out["bias"][i] = _rel(mj.bias - np.array([a2, b2]), np.array([a2, b2]))
+        out["input_pitch_row"][i] = _rel(mj.input_map[0] - K[0], K[0])
+        out["input_yaw_row"][i] = _rel(mj.input_map[1] - K[1], K[1])
+        out["input_yaw_row_cos"][i] = _rel(mj.input_map[1] - math.cos(xi[0]) * K[1], K[1])
+        out["actuator_consistency"][i] = _rel(mj.actuator - mj.input_map @ vi, mj.actuator)
+        x0 = xi.copy()
+        x0[0] = 0.0
+        mj0 = mujoco_terms(model, data, axes, x0, vi)
+        a0 = analytic.accel(p, x0, vi)
+        out["accel_zero_pitch"][i] = _rel(mj0.accel - a0, term_scale(p, x0, vi))
+    return InstantResult(params=p.name, states=x, volts=v, **out)
+
+
+def yaw_torque_ratio(p: paramsets.ParamSet, pitch_deg: np.ndarray) -> np.ndarray:
+    """MuJoCo's yaw input-map row over K's yaw row (a scalar per pitch angle, from the moment arms)."""
+    model = build_model(p)
+    data = mujoco.MjData(model)
+    axes = AxisMap.of(model)
+    K = p.K
+    out = np.empty(len(pitch_deg))
+    for i, th in enumerate(pitch_deg):
+        B = mujoco_terms(model, data, axes, np.array([rad(th), 0, 0, 0]), np.zeros(2)).input_map
+        out[i] = float(B[1] @ K[1] / (K[1] @ K[1]))
+    return out
+
+
+# == 2. trajectories =============================================================================
+class LevelHold:
+    """A decoupling PD about level, with gravity compensation, for profiles on a plant without stiffness.
+
+    ``u = (a1 (-kp theta - kd theta_dot) + m g l_cm cos(theta), b1 (-kp psi - kd psi_dot))``,
+    ``V = K^-1 u``, with the plant's own parameters (this is a test fixture for validation, not a
+    controller of the project). Natural frequency ``omega`` rad/s, critically damped.
+    """
+
+    name = "levelhold"
+
+    def __init__(self, p: paramsets.ParamSet, omega: float = 1.5):
+        self.p = p
+        self.kp, self.kd = omega * omega, 2.0 * omega
+        self._K_inv = np.linalg.inv(p.K)
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, t, measurement, reference) -> np.ndarray:
+        (th, ps), (thd, psd) = measurement.angles, measurement.rates
+        a1, b1 = analytic.inertia(self.p, th)
+        u = np.array([a1 * (-self.kp * th - self.kd * thd) + self.p.m * self.p.g * self.p.l_cm * math.cos(th),
+                      b1 * (-self.kp * ps - self.kd * psd)])
+        return self._K_inv @ u
+
+    def internals(self) -> dict:
+        return {}
+
+    def config_dict(self) -> dict:
+        return {"controller": self.name, "kp": self.kp, "kd": self.kd}
+
+
+class RotorGeometryPlant(AnalyticPlant):
+    """The analytic plant with the rotors' yaw torque times cos(theta) (:func:`accel_rotor_geometry`), RK4."""
+
+    name = "analytic+geometry"
+
+    def _advance(self, volts, tau, n_steps):
+        p, h = self.params, self.physics_dt
+
+        def f(x):
+            return np.concatenate([x[2:4], accel_rotor_geometry(p, x, volts, tau)])
+
+        x = self._x
+        for _ in range(n_steps):
+            k1 = f(x)
+            k2 = f(x + 0.5 * h * k1)
+            k3 = f(x + 0.5 * h * k2)
+            k4 = f(x + h * k3)
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        self._x = x
+
+    def _accel(self):
+        return accel_rotor_geometry(self.params, self._x, self._volts, self._tau)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A voltage profile to fly on both plants: open loop, or added to :class:`LevelHold`."""
+
+    name: str
+    params: str
+    signal: object
+    duration_s: float
+    hold: bool = False
+
+    def controller(self, p: paramsets.ParamSet):
+        return ExcitedController(LevelHold(p), self.signal) if self.hold else OpenLoopController(self.signal)
+
+    def describe(self) -> str:
+        loop = "added to a level-holding PD" if self.hold else "open loop"
+        kind = type(self.signal).__name__.lower()
+        return f"{self.name}: {kind} on the {self.params} set, {loop}, {self.duration_s:g} s"
+
+
+def default_profiles(duration_s: float = 10.0) -> list[Profile]:
+    """Steps and a chirp, open loop on Quanser's set (its stiffness keeps pitch bounded) and added
+    to a level hold on the paper's set (no stiffness: open loop, pitch would fall)."""
+    d = duration_s
+    steps = Steps(((0.05 * d, 6.0, 0.0), (0.3 * d, 6.0, 5.0), (0.55 * d, -5.0, 5.0), (0.8 * d, 0.0, -4.0)))
+    chirp = Chirp((5.0, 4.0), 0.05, 2.0, d)
+    hold_steps = Steps(((0.05 * d, 6.0, 0.0), (0.3 * d, 6.0, 5.0), (0.55 * d, -5.0, 5.0), (0.8 * d, 0.0, -4.0)))
+    hold_chirp = Chirp((6.0, 5.0), 0.05, 2.0, d)
+    return [Profile("quanser_steps", "quanser", steps, d), Profile("quanser_chirp", "quanser", chirp, d),
+            Profile("paper_steps_hold", "paper", hold_steps, d, hold=True),
+            Profile("paper_chirp_hold", "paper", hold_chirp, d, hold=True)]
+
+
+ZERO_REFERENCE = Reference(AxisSignal(), AxisSignal())
+
+
+def fly(profile: Profile, plant, p: paramsets.ParamSet) -> np.ndarray:
+    """Run ``profile`` on ``plant``; returns (t, theta, psi, theta_dot, psi_dot) rows (true state)."""
+    rec = run_loop(plant, profile.controller(p), ZERO_REFERENCE, profile.duration_s).recording
+    return np.column_stack([rec.t, rec["theta"], rec["psi"], rec["theta_dot"], rec["psi_dot"]])
+
+
+def angle_errors(a: np.ndarray, b: np.ndarray) -> dict:
+    """Max and RMS of the angle differences of two (t, theta, psi, ...) arrays, per axis, in deg."""
+    d = a[:, 1:3] - b[:, 1:3]
+    return {"max_deg": {"pitch": float(deg(np.abs(d[:, 0]).max())), "yaw": float(deg(np.abs(d[:, 1]).max()))},
+            "rms_deg": {"pitch": float(deg(np.sqrt(np.mean(d[:, 0] ** 2)))),
+                        "yaw": float(deg(np.sqrt(np.mean(d[:, 1] ** 2))))}}
+
+
+def _max_angle_diff(a, b) -> float:
+    return float(np.abs(a[:, 1:3] - b[:, 1:3]).max())
+
+
+def observed_order(e_coarse: float, e_mid: float) -> float | None:
+    """Convergence order from errors against the finest run of a halving sequence (h, h/2 vs h/4).
+
+    For ``e(h) = C h^p`` the errors against ``h/4`` are ``C h^p (1 - 4^-p)`` and
+    ``C (h/2)^p (1 - 2^-p)``, whose ratio is ``2^p + 1``; so ``p = log2(ratio - 1)``. None when
+    either error is at round-off (:data:`ROUND_OFF_FLOOR_RAD`) or the ratio is at most 1.
+    """
+    if e_mid < ROUND_OFF_FLOOR_RAD or e_coarse < ROUND_OFF_FLOOR_RAD:
+        return None
+    r = e_coarse / e_mid
+    return float(math.log2(r - 1.0)) if r > 2.0 else None
+
+
+@dataclass
+class ProfileResult:
+    """One profile on both plants at every step size."""
+
+    profile: Profile
+    runs: dict = field(default_factory=dict)   # (plant kind, physics_dt) -> array
+
+    def summary(self) -> dict:
+        h = PHYSICS_STEPS_S
+        mj, an, geo = (self.runs[("mujoco", h[0])], self.runs[("analytic", h[0])], self.runs[("geometry", h[0])])
+        conv = {}
+        for kind in ("mujoco", "analytic"):
+            fine = self.runs[(kind, h[-1])]
+            errs = [_max_angle_diff(self.runs[(kind, hh)], fine) for hh in h[:-1]]
+            conv[kind] = {"physics_dt_s": list(h[:-1]), "max_angle_error_vs_finest_rad": errs,
+                          "observed_order": observed_order(errs[0], errs[1]),
+                          "converged_at_1ms": bool(errs[0] <= CONVERGED_TOL_RAD)}
+        diffs = [_max_angle_diff(self.runs[("mujoco", hh)], self.runs[("analytic", hh)]) for hh in h]
+        changes = [abs(diffs[i] - diffs[i + 1]) for i in range(len(h) - 1)]
+        conv["difference"] = {
+            "physics_dt_s": list(h), "max_angle_difference_rad": diffs,
+            "change_per_halving_rad": changes,
+            "observed_order": observed_order(abs(diffs[0] - diffs[2]), abs(diffs[1] - diffs[2])),
+            "reading": "the MuJoCo-analytic difference tends to a non-zero limit as the step shrinks: it is the "
+                       "model difference (cos(theta) on the yaw input row), not integration error"
+            if diffs[-1] > 100 * max(changes + [ROUND_OFF_FLOOR_RAD]) else
+            "the difference is of the size of its change per halving"}
+        peak = np.abs(mj[:, 1:3]).max(axis=0)
+        return {"profile": self.profile.describe(), "params": self.profile.params,
+                "peak_abs_angle_deg": {"pitch": float(deg(peak[0])), "yaw": float(deg(peak[1]))},
+                "mujoco_vs_analytic": angle_errors(mj, an),
+                "mujoco_vs_analytic_with_rotor_geometry_max_rad": _max_angle_diff(mj, geo),
+                "convergence": conv}
+
+
+def run_profile(profile: Profile, steps=PHYSICS_STEPS_S) -> ProfileResult:
+    """Fly ``profile`` on MuJoCo and the analytic plant at every step size, and on the geometry plant at the first."""
+    p = paramsets.load(profile.params)
+    res = ProfileResult(profile)
+    for h in steps:
+        for kind in ("mujoco", "analytic"):
+            plant = make_plant(kind, p, control_period=CONTROL_PERIOD_S, physics_dt=h)
+            res.runs[(kind, h)] = fly(profile, plant, p)
+    geo = RotorGeometryPlant(p, control_period=CONTROL_PERIOD_S, physics_dt=steps[0])
+    res.runs[("geometry", steps[0])] = fly(profile, geo, p)
+    return res
+
+
+#: Coarser steps at which RK4's truncation error stands above round-off, s: the control period is
+#: the first, so the input is held over the same intervals at every step.
+ORDER_PROBE_STEPS_S = (16e-3, 8e-3, 4e-3)
+
+
+def order_probe(profile: Profile, steps=ORDER_PROBE_STEPS_S) -> dict:
+    """Each plant's observed convergence order at steps coarse enough for it to show (:data:`ORDER_PROBE_STEPS_S`)."""
+    p = paramsets.load(profile.params)
+    out = {"profile": profile.describe(), "control_period_s": steps[0], "physics_dt_s": list(steps)}
+    for kind in ("mujoco", "analytic"):
+        runs = [fly(profile, make_plant(kind, p, control_period=steps[0], physics_dt=h), p) for h in steps]
+        errs = [_max_angle_diff(r, runs[-1]) for r in runs[:-1]]
+        out[kind] = {"max_angle_error_vs_finest_rad": errs, "observed_order": observed_order(errs[0], errs[1])}
+    return out
+
+
+def closed_loop_cases(cases=("case1", "case2", "case3"), controller: str = "learning",
+                      duration: float | None = None) -> dict:
+    """The scenarios on both plants through :func:`twin.sim.experiment.run_scenario`, compared point by point.
+
+    Returns a dict per case with the angle errors (deg) and the recordings' true angles for plots.
+    """
+    from twin.sim import scenarios
+    from twin.sim.experiment import run_scenario
+
+    out = {}
+    for name in cases:
+        sc = scenarios.load(name)
+        runs = {kind: run_scenario(sc, controller, kind, duration=duration).recording
+                for kind in ("mujoco", "analytic")}
+        arr = {k: np.column_stack([r.t, r["theta"], r["psi"], r["theta_dot"], r["psi_dot"]]) for k, r in runs.items()}
+        out[name] = {"controller": controller, "params": sc.params, "duration_s": float(arr["mujoco"][-1, 0]),
+                     "realistic_sensors": not sc.realism.ideal,
+                     "peak_abs_pitch_deg": float(deg(np.abs(arr["mujoco"][:, 1]).max())),
+                     "mujoco_vs_analytic": angle_errors(arr["mujoco"], arr["analytic"]),
+                     "tracking_rms_deg": {k: {"pitch": float(deg(np.sqrt(np.mean(r["err_theta"] ** 2)))),
+                                              "yaw": float(deg(np.sqrt(np.mean(r["err_psi"] ** 2))))}
+                                          for k, r in runs.items()},
+                     "_arrays": arr}
+    return out
+
+
+# == 3. limits ===================================================================================
+def _relative_change(a: np.ndarray, b: np.ndarray) -> dict:
+    """Max angle difference per axis over the reference run's peak excursion on that axis."""
+    d = np.abs(a[:, 1:3] - b[:, 1:3]).max(axis=0)
+    peak = np.maximum(np.abs(b[:, 1:3]).max(axis=0), 1e-12)
+    return {"pitch": float(d[0] / peak[0]), "yaw": float(d[1] / peak[1])}
+
+
+def _largest_within(xs, rel: list[dict], tol: float):
+    ok = [x for x, r in zip(xs, rel) if max(r.values()) <= tol]
+    if len(ok) == len(xs):
+        return {"value": None, "reading": f"within {tol:.0%} over the whole range tried (up to {xs[-1]:g})"}
+    first_bad = next(x for x, r in zip(xs, rel) if max(r.values()) > tol)
+    good = [x for x in ok if x < first_bad]
+    return {"value": good[-1] if good else None,
+            "reading": f"exceeds {tol:.0%} from {first_bad:g} on"
+                       + ("" if good else " (already at the smallest tried)")}
+
+
+def limit_rotor_geometry(p: paramsets.ParamSet) -> dict:
+    """Pitch angle at which the analytic yaw input torque is off by each of :data:`MODEL_TOLS`, measured from MuJoCo."""
+    grid = np.linspace(0.0, 90.0, 901)
+    ratio = yaw_torque_ratio(p, grid)
+    err = 1.0 - ratio
+    found = {}
+    for tol in MODEL_TOLS:
+        i = int(np.argmax(err > tol))
+        found[f"{tol:.0%}"] = float(np.interp(tol, err[i - 1:i + 1], grid[i - 1:i + 1]))
+    cos_dev = float(np.abs(ratio - np.cos(rad(grid))).max())
+    return {"what": "MuJoCo's yaw input-map row over K's yaw row, against pitch (the analytic model takes 1)",
+            "pitch_deg_at_error": found, "max_deviation_from_cos_theta": cos_dev,
+            "at_10_deg": float(1 - np.interp(10.0, grid, ratio)), "at_30_deg": float(1 - np.interp(30.0, grid, ratio)),
+            "_curve": (grid, ratio)}
+
+
+def limit_rotor_lag(profile: Profile, taus=(0.002, 0.005, 0.01, 0.02, 0.05, 0.1)) -> dict:
+    """A first-order rotor lag (``Realism.rotor_tau_s``) against none, on MuJoCo, per time constant.
+
+    The analytic model has no lag; comparing the same plant with and without one isolates the lag
+    from the rotor-geometry difference.
+    """
+    p = paramsets.load(profile.params)
+    ref = fly(profile, make_plant("mujoco", p, control_period=CONTROL_PERIOD_S), p)
+    rel, runs = [], {}
+    for tau in taus:
+        plant = make_plant("mujoco", p, control_period=CONTROL_PERIOD_S, realism=Realism(rotor_tau_s=tau))
+        runs[tau] = fly(profile, plant, p)
+        rel.append(_relative_change(runs[tau], ref))
+    return {"what": f"{profile.describe()}: MuJoCo with a rotor lag tau against MuJoCo without; "
+                    "max angle difference over the peak angle, per axis",
+            "rotor_tau_s": list(taus), "relative_change": rel,
+            "errors": [angle_errors(runs[t], ref) for t in taus],
+            "largest_tau_within": {f"{tol:.0%}": _largest_within(list(taus), rel, tol) for tol in MODEL_TOLS},
+            "_runs": (ref, runs)}
+
+
+def limit_quantization(profile: Profile) -> dict:
+    """The realistic sensors (2048/4096 counts, differentiated rates) in the loop of a level hold, on MuJoCo."""
+    p = paramsets.load(profile.params)
+    ideal = run_loop(make_plant("mujoco", p, control_period=CONTROL_PERIOD_S), profile.controller(p),
+                     ZERO_REFERENCE, profile.duration_s).recording
+    real = run_loop(make_plant("mujoco", p, control_period=CONTROL_PERIOD_S, realism=Realism.realistic()),
+                    profile.controller(p), ZERO_REFERENCE, profile.duration_s).recording
+    res = 2 * math.pi / np.asarray(AERO_ENCODER_COUNTS, dtype=float)
+    meas_err = np.column_stack([real["meas_theta"] - real["theta"], real["meas_psi"] - real["psi"]])
+    rate_err = np.column_stack([real["meas_theta_dot"] - real["theta_dot"], real["meas_psi_dot"] - real["psi_dot"]])
+    a = np.column_stack([real.t, real["theta"], real["psi"]])
+    b = np.column_stack([ideal.t, ideal["theta"], ideal["psi"]])
+    rel = _relative_change(a, b)
+    return {"what": f"{profile.describe()}: realistic sensors against exact ones, same MuJoCo plant",
+            "resolution_deg": {"pitch": float(deg(res[0])), "yaw": float(deg(res[1]))},
+            "max_angle_measurement_error_deg": {"pitch": float(deg(np.abs(meas_err[:, 0]).max())),
+                                                "yaw": float(deg(np.abs(meas_err[:, 1]).max()))},
+            "rms_rate_measurement_error_deg_s": {"pitch": float(deg(np.sqrt(np.mean(rate_err[:, 0] ** 2)))),
+                                                 "yaw": float(deg(np.sqrt(np.mean(rate_err[:, 1] ** 2))))},
+            "closed_loop_change": angle_errors(a, b), "relative_change": rel,
+            "within": {f"{tol:.0%}": bool(max(rel.values()) <= tol) for tol in MODEL_TOLS},
+            "_runs": (b, a)}
+
+
+def limit_stiffness(profile: Profile, errors=(0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)) -> dict:
+    """Quanser's set on MuJoCo against the same with Ksp short by each fraction (1: none, the paper's model)."""
+    p = paramsets.load(profile.params)
+    stiff_run = fly(profile, make_plant("mujoco", p, control_period=CONTROL_PERIOD_S), p)
+    rel, runs = [], {}
+    for e in errors:
+        q = p.replace(Ksp=p.Ksp * (1.0 - e))
+        runs[e] = fly(profile, make_plant("mujoco", q, control_period=CONTROL_PERIOD_S), q)
+        rel.append(_relative_change(runs[e], stiff_run))
+    paper = paramsets.load("paper")
+    torque_at = {f"{a}_deg": {"quanser_stiffness_Nm": float(p.Ksp * rad(a)),
+                              "paper_gravity_Nm": float(paper.m * paper.g * paper.l_cm * math.cos(rad(a)))}
+                 for a in (0, 10, 30)}
+    return {"what": f"{profile.describe()}: MuJoCo with Ksp = {p.Ksp:g} N m/rad against MuJoCo with Ksp short by a "
+                    "fraction (1 = no stiffness, the paper's model); max angle difference over the peak angle",
+            "stiffness_error": list(errors), "relative_change": rel,
+            "errors": [angle_errors(runs[e], stiff_run) for e in errors],
+            "largest_stiffness_error_within": {f"{tol:.0%}": _largest_within(list(errors), rel, tol)
+                                               for tol in MODEL_TOLS},
+            "without_stiffness": {"max_pitch_deg": float(deg(np.abs(runs[errors[-1]][:, 1]).max())),
+                                  "max_pitch_with_stiffness_deg": float(deg(np.abs(stiff_run[:, 1]).max()))},
+            "pitch_authority_Nm": float(p.authority[0]),
+            "pitch_deg_where_stiffness_is_5pc_of_authority": float(deg(0.05 * p.authority[0] / p.Ksp)),
+            "restoring_torque": torque_at, "_runs": (stiff_run, runs[errors[-1]])}
+
+
+# == the whole validation ========================================================================
+@dataclass
+class Validation:
+    """Everything :func:`validate` measured; :meth:`to_json` drops the arrays."""
+
+    instant: dict
+    instant_results: dict
+    profiles: list
+    order: dict
+    closed_loop: dict
+    limits: dict
+    checks: list
+
+    @property
+    def passed(self) -> bool:
+        return all(c["pass"] for c in self.checks)
+
+    def to_json(self) -> dict:
+        def strip(d):
+            if isinstance(d, dict):
+                return {k: strip(v) for k, v in d.items() if not str(k).startswith("_")}
+            if isinstance(d, list):
+                return [strip(v) for v in d]
+            return d
+        inst = dict(self.instant["paper"])
+        inst["other_sets"] = {k: v for k, v in self.instant.items() if k != "paper"}
+        return {"pass": self.passed, "checks": self.checks, "instantaneous": inst,
+                "trajectories": {"control_period_s": CONTROL_PERIOD_S, "physics_dt_s": list(PHYSICS_STEPS_S),
+                                 "profiles": [r.summary() for r in self.profiles],
+                                 "order_probe": self.order,
+                                 "closed_loop": strip(self.closed_loop)},
+                "limits": strip(self.limits),
+                "thresholds": {"zero_pitch_rel": ZERO_PITCH_TOL, "terms_rel": TERM_TOL,
+                               "geometry_trajectory_rad": GEOMETRY_TRAJECTORY_TOL_RAD,
+                               "converged_rad": CONVERGED_TOL_RAD, "round_off_floor_rad": ROUND_OFF_FLOOR_RAD,
+                               "model_fractions": list(MODEL_TOLS), "closed_loop_rms_deg": CLOSED_LOOP_RMS_TOL_DEG}}
+
+
+def _check(name: str, value, threshold, ok: bool, what: str) -> dict:
+    return {"name": name, "value": value, "threshold": threshold, "pass": bool(ok), "what": what}
+
+
+def make_checks(instant: dict, profiles: list, closed_loop: dict) -> list[dict]:
+    """The pass/fail checks: the agreements the derivation promises. The limits are findings, not checks."""
+    checks = []
+    paper = instant["paper"]
+    checks.append(_check("instantaneous_zero_pitch", paper["max_rel_error_at_zero_pitch"], ZERO_PITCH_TOL,
+                         paper["max_rel_error_at_zero_pitch"] <= ZERO_PITCH_TOL,
+                         "paper set, ideal twin: MuJoCo's qacc against Eqs. (1)-(2) at zero pitch, relative"))
+    for name, res in instant.items():
+        t = res["terms"]
+        for key in ("mass_matrix_max_rel_error", "bias_forces_max_rel_error", "input_map_pitch_row_max_rel_error",
+                    "input_map_yaw_row_vs_cos_theta_max_rel_error"):
+            checks.append(_check(f"{name}.{key}", t[key], TERM_TOL, t[key] <= TERM_TOL,
+                                 f"{name} set, all sampled pitch angles"))
+        checks.append(_check(f"{name}.accel_vs_rotor_geometry", res["max_rel_error_against_rotor_geometry"], TERM_TOL,
+                             res["max_rel_error_against_rotor_geometry"] <= TERM_TOL,
+                             f"{name} set: the cos(theta) on the yaw row is the whole difference"))
+    for r in profiles:
+        s = r.summary()
+        v = s["mujoco_vs_analytic_with_rotor_geometry_max_rad"]
+        checks.append(_check(f"{r.profile.name}.trajectory_vs_rotor_geometry", v, GEOMETRY_TRAJECTORY_TOL_RAD,
+                             v <= GEOMETRY_TRAJECTORY_TOL_RAD,
+                             "MuJoCo against analytic+cos(theta) along the profile, rad"))
+        for kind in ("mujoco", "analytic"):
+            e = s["convergence"][kind]["max_angle_error_vs_finest_rad"][0]
+            checks.append(_check(f"{r.profile.name}.{kind}_converged_at_1ms", e, CONVERGED_TOL_RAD,
+                                 e <= CONVERGED_TOL_RAD, "1 ms against 0.25 ms, max angle difference, rad"))
+    for name, c in closed_loop.items():
+        if "mujoco_vs_analytic" not in c:
+            continue
+        rms = max(c["mujoco_vs_analytic"]["rms_deg"].values())
+        checks.append(_check(f"{name}.closed_loop_rms", rms, CLOSED_LOOP_RMS_TOL_DEG, rms <= CLOSED_LOOP_RMS_TOL_DEG,
+                             f"{c['controller']} on both plants, RMS angle difference (worse axis), deg"))
+    return checks
+
+
+def validate(n: int = 2000, seed: int = 0, profile_duration: float = 10.0, cases=("case1", "case2", "case3"),
+             case_duration: float | None = None, controller: str = "learning", progress=None) -> Validation:
+    """Run the whole validation (see the module docstring).
+
+    Parameters
+    ----------
+    n : int
+        Instantaneous samples per parameter set.
+    seed : int
+    profile_duration : float
+        Seconds of each open-loop profile.
+    cases : sequence of str
+        Closed-loop scenarios (empty to skip).
+    case_duration : float, optional
+        Override the scenarios' durations, s.
+    controller : str
+        Controller of the closed-loop cases.
+    progress : callable, optional
+        ``progress(text)`` before each part.
+    """
+    say = progress or (lambda text: None)
+    instant, instant_results = {}, {}
+    for name in ("paper", "quanser"):
+        say(f"instantaneous comparison, {name} set, {n} samples")
+        r = instantaneous(paramsets.load(name), n=n, seed=seed)
+        instant_results[name] = r
+        instant[name] = r.summary()
+    profiles = []
+    for prof in default_profiles(profile_duration):
+        say(f"trajectories: {prof.describe()}, physics_dt {', '.join(f'{h * 1e3:g}' for h in PHYSICS_STEPS_S)} ms")
+        profiles.append(run_profile(prof))
+    by_name = {p.name: p for p in default_profiles(profile_duration)}
+    say(f"convergence order at coarse steps {', '.join(f'{h * 1e3:g}' for h in ORDER_PROBE_STEPS_S)} ms")
+    order = order_probe(by_name["quanser_chirp"])
+    closed = {}
+    if cases:
+        say(f"closed loop: {', '.join(cases)} ({controller}) on both plants")
+        closed = closed_loop_cases(tuple(cases), controller, case_duration)
+    say("limits: rotor geometry, rotor lag, quantization, stiffness")
+    limits = {"rotor_geometry": limit_rotor_geometry(paramsets.load("paper")),
+              "rotor_lag": limit_rotor_lag(by_name["quanser_chirp"]),
+              "quantization": limit_quantization(by_name["paper_chirp_hold"]),
+              "stiffness": limit_stiffness(by_name["quanser_steps"])}
+    return Validation(instant, instant_results, profiles, order, closed, limits, make_checks(instant, profiles, closed))
+
+
+# == 4. the report ===============================================================================
+def _plots(v: Validation, out: Path) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        files.append(name)
+
+    r = v.instant_results["paper"]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    th = deg(r.states[:, 0])
+    ax.semilogy(th, np.maximum(r.accel, 1e-18), ".", ms=2, alpha=0.5, label="acceleration, |Δa| / |terms|")
+    ax.semilogy(th, np.maximum(r.input_yaw_row, 1e-18), ".", ms=2, alpha=0.5, label="yaw input torque row")
+    ax.semilogy(np.zeros_like(th), np.maximum(r.accel_zero_pitch, 1e-18), "k.", ms=3, label="at zero pitch")
+    ax.semilogy(th, np.maximum(r.accel_geometry, 1e-18), ".", ms=2, alpha=0.5, label="against analytic + cos θ")
+    g = np.linspace(th.min(), th.max(), 400)
+    ax.semilogy(g, np.maximum(1 - np.cos(rad(g)), 1e-18), "k--", lw=1, label="1 − cos θ")
+    ax.axhline(ZERO_PITCH_TOL, color="r", lw=0.8, label="1e-9")
+    ax.set_xlabel("pitch θ [deg]")
+    ax.set_ylabel("relative error")
+    ax.set_ylim(1e-18, 1)
+    ax.set_title("MuJoCo against Eqs. (1)-(2), paper set, random states and voltages")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(True, alpha=0.3)
+    save(fig, "instantaneous.png")
+
+    for res in v.profiles:
+        h = PHYSICS_STEPS_S[0]
+        mj, an, geo = res.runs[("mujoco", h)], res.runs[("analytic", h)], res.runs[("geometry", h)]
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for i, lab in ((1, "pitch θ [deg]"), (2, "yaw ψ [deg]")):
+            axes[i - 1].plot(mj[:, 0], deg(mj[:, i]), label="MuJoCo")
+            axes[i - 1].plot(an[:, 0], deg(an[:, i]), "--", label="analytic")
+            axes[i - 1].set_ylabel(lab)
+            axes[i - 1].grid(True, alpha=0.3)
+        axes[0].legend(fontsize=8)
+        axes[2].semilogy(mj[:, 0], np.maximum(deg(np.abs(mj[:, 1] - an[:, 1])), 1e-16), label="pitch, vs analytic")
+        axes[2].semilogy(mj[:, 0], np.maximum(deg(np.abs(mj[:, 2] - an[:, 2])), 1e-16), label="yaw, vs analytic")
+        axes[2].semilogy(mj[:, 0], np.maximum(deg(np.abs(mj[:, 1:3] - geo[:, 1:3]).max(axis=1)), 1e-16),
+                         label="vs analytic + cos θ")
+        axes[2].set_ylabel("|difference| [deg]")
+        axes[2].set_xlabel("time [s]")
+        axes[2].legend(fontsize=7)
+        axes[2].grid(True, alpha=0.3)
+        axes[0].set_title(res.profile.describe())
+        save(fig, f"trajectory_{res.profile.name}.png")
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    hs = np.array(PHYSICS_STEPS_S[:-1])
+    for res in v.profiles:
+        c = res.summary()["convergence"]
+        for kind, mk in (("mujoco", "o-"), ("analytic", "s--")):
+            e = np.maximum(c[kind]["max_angle_error_vs_finest_rad"], 1e-17)
+            ax.loglog(hs * 1e3, e, mk, label=f"{res.profile.name} {kind}")
+    ax.loglog(hs * 1e3, 1e-9 * (hs / hs[0]) ** 4, "k:", label="slope 4")
+    ax.axhline(ROUND_OFF_FLOOR_RAD, color="gray", lw=0.8)
+    ax.set_xlabel("physics time step [ms]")
+    ax.set_ylabel("max angle error vs 0.25 ms [rad]")
+    ax.legend(fontsize=6)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title("Convergence in the time step")
+    save(fig, "convergence.png")
+
+    if v.closed_loop:
+        fig, axes = plt.subplots(len(v.closed_loop), 1, figsize=(8, 2.6 * len(v.closed_loop)), squeeze=False)
+        for ax, (name, c) in zip(axes[:, 0], v.closed_loop.items()):
+            a, b = c["_arrays"]["mujoco"], c["_arrays"]["analytic"]
+            ax.plot(a[:, 0], deg(a[:, 1] - b[:, 1]), label="pitch")
+            ax.plot(a[:, 0], deg(a[:, 2] - b[:, 2]), label="yaw")
+            ax.set_ylabel("MuJoCo − analytic [deg]")
+            ax.set_title(f"{name}, {c['controller']}", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7)
+        axes[-1, 0].set_xlabel("time [s]")
+        save(fig, "closed_loop.png")
+
+    geo = v.limits["rotor_geometry"]
+    lag, qz, st = v.limits["rotor_lag"], v.limits["quantization"], v.limits["stiffness"]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    grid, ratio = geo["_curve"]
+    axes[0, 0].plot(grid, 1 - ratio, label="MuJoCo yaw torque error")
+    for tol in MODEL_TOLS:
+        axes[0, 0].axhline(tol, color="gray", ls=":", lw=0.8)
+    axes[0, 0].set_xlabel("pitch [deg]")
+    axes[0, 0].set_ylabel("1 − (yaw row / K yaw row)")
+    axes[0, 0].set_title("rotor geometry", fontsize=9)
+    rel = np.array([max(r.values()) for r in lag["relative_change"]])
+    axes[0, 1].loglog(lag["rotor_tau_s"], rel, "o-")
+    for tol in MODEL_TOLS:
+        axes[0, 1].axhline(tol, color="gray", ls=":", lw=0.8)
+    axes[0, 1].set_xlabel("rotor time constant [s]")
+    axes[0, 1].set_ylabel("max angle change / peak angle")
+    axes[0, 1].set_title("rotor lag against none (quanser chirp, open loop)", fontsize=9)
+    b, a = qz["_runs"]
+    axes[1, 0].plot(b[:, 0], deg(a[:, 1] - b[:, 1]), label="pitch")
+    axes[1, 0].plot(b[:, 0], deg(a[:, 2] - b[:, 2]), label="yaw")
+    axes[1, 0].set_xlabel("time [s]")
+    axes[1, 0].set_ylabel("realistic − exact sensors [deg]")
+    axes[1, 0].set_title("encoder quantization in a closed loop", fontsize=9)
+    axes[1, 0].legend(fontsize=7)
+    mj, an = st["_runs"]
+    axes[1, 1].plot(mj[:, 0], deg(mj[:, 1]), label="MuJoCo, Ksp = 0.0375")
+    axes[1, 1].plot(an[:, 0], deg(np.clip(an[:, 1], -math.pi, math.pi)), "--",
+                    label="MuJoCo, Ksp = 0 (clipped at ±180)")
+    axes[1, 1].set_xlabel("time [s]")
+    axes[1, 1].set_ylabel("pitch [deg]")
+    axes[1, 1].set_title("stiffness (quanser steps, open loop)", fontsize=9)
+    axes[1, 1].legend(fontsize=7)
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3)
+    save(fig, "limits.png")
+    return files
+
+
+def _g(x, nd=3) -> str:
+    return "n/a" if x is None else f"{x:.{nd}g}"
+
+
+def markdown(v: Validation, files: list[str]) -> str:
+    """report.md: every number below comes from report.json of the same run."""
+    j = v.to_json()
+    inst = j["instantaneous"]
+    L = [f"# Validation of the analytic model against MuJoCo: {'PASS' if v.passed else 'FAIL'}", ""]
+    L += ["## Checks", "", "| check | value | threshold | pass |", "|---|---:|---:|---|"]
+    L += [f"| {c['name']} | {_g(c['value'])} | {_g(c['threshold'])} | {'yes' if c['pass'] else '**no**'} |"
+          for c in v.checks]
+    L += ["", "## Instantaneous", "",
+          f"{inst['samples']} random states (pitch within ±{inst['pitch_range_deg']:.0f} deg, rates within "
+          f"±{inst['rate_range_rad_s']:.1f} rad/s, yaw anywhere) and voltages within ±24 V, each also at zero "
+          "pitch.", "",
+          "| set | max rel. error at zero pitch | max rel. error (all) | mass matrix | bias forces | "
+          "input map, pitch row | input map, yaw row | yaw row vs cos θ·K | against analytic + cos θ |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, r in [("paper", inst)] + list(inst["other_sets"].items()):
+        t = r["terms"]
+        L.append(f"| {name} | {_g(r['max_rel_error_at_zero_pitch'])} | {_g(r['max_rel_error'])} | "
+                 f"{_g(t['mass_matrix_max_rel_error'])} | {_g(t['bias_forces_max_rel_error'])} | "
+                 f"{_g(t['input_map_pitch_row_max_rel_error'])} | {_g(t['input_map_yaw_row_max_rel_error'])} | "
+                 f"{_g(t['input_map_yaw_row_vs_cos_theta_max_rel_error'])} | "
+                 f"{_g(r['max_rel_error_against_rotor_geometry'])} |")
+    L += ["", "At zero pitch the two models agree to round-off. Elsewhere the one difference is the rotors' torque "
+          "about the vertical axis: the rotors turn with the beam, so MuJoCo's yaw input row is cos θ times K's, "
+          "which Eq. (3) leaves out. Its relative error is 1 − cos θ exactly (column 'yaw row vs cos θ·K' is "
+          "round-off); the acceleration error by pitch (paper set):", "",
+          "| pitch [deg] | samples | max rel. error | median rel. error | yaw input torque error (max) | "
+          "1 − cos at the bin's edge |",
+          "|---|---:|---:|---:|---:|---:|"]
+    for b in inst["error_vs_pitch"]:
+        L.append(f"| {b['pitch_deg'][0]:.0f} to {b['pitch_deg'][1]:.0f} | {b['samples']} | {_g(b['max_rel_error'])} | "
+                 f"{_g(b['median_rel_error'])} | {_g(b['max_rel_error_yaw_input_torque'])} | "
+                 f"{_g(b['one_minus_cos_at_bin_edge'])} |")
+    L += ["", "![instantaneous](instantaneous.png)", "", "## Trajectories", "",
+          f"Control period {CONTROL_PERIOD_S * 1e3:g} ms, both plants RK4; physics steps "
+          f"{', '.join(f'{h * 1e3:g}' for h in PHYSICS_STEPS_S)} ms.", "",
+          "| profile | peak pitch / yaw [deg] | MuJoCo − analytic max pitch / yaw [deg] | RMS pitch / yaw [deg] | "
+          "MuJoCo − (analytic + cos θ) [rad] |", "|---|---:|---:|---:|---:|"]
+    for s in j["trajectories"]["profiles"]:
+        e = s["mujoco_vs_analytic"]
+        L.append(f"| {s['profile']} | {s['peak_abs_angle_deg']['pitch']:.2f} / {s['peak_abs_angle_deg']['yaw']:.2f} | "
+                 f"{_g(e['max_deg']['pitch'])} / {_g(e['max_deg']['yaw'])} | {_g(e['rms_deg']['pitch'])} / "
+                 f"{_g(e['rms_deg']['yaw'])} | {_g(s['mujoco_vs_analytic_with_rotor_geometry_max_rad'])} |")
+    L += ["", "Convergence: max angle error against the same plant at 0.25 ms (rad), and the observed order "
+          "(from the ratio of the 1 ms and 0.5 ms errors, `p = log2(ratio - 1)`; n/a at round-off).", "",
+          "| profile | MuJoCo 1 ms | MuJoCo 0.5 ms | order | analytic 1 ms | analytic 0.5 ms | order | "
+          "MuJoCo − analytic at 1 / 0.5 / 0.25 ms [rad] |", "|---|---:|---:|---:|---:|---:|---:|---|"]
+    for s in j["trajectories"]["profiles"]:
+        c = s["convergence"]
+        m, a, d = c["mujoco"], c["analytic"], c["difference"]
+        L.append(f"| {s['profile'].split(':')[0]} | {_g(m['max_angle_error_vs_finest_rad'][0])} | "
+                 f"{_g(m['max_angle_error_vs_finest_rad'][1])} | {_g(m['observed_order'])} | "
+                 f"{_g(a['max_angle_error_vs_finest_rad'][0])} | {_g(a['max_angle_error_vs_finest_rad'][1])} | "
+                 f"{_g(a['observed_order'])} | {' / '.join(_g(x, 6) for x in d['max_angle_difference_rad'])} |")
+    op = j["trajectories"]["order_probe"]
+    L += ["", f"At 1 ms both integrators are converged to round-off, so no order shows. At coarser steps "
+          f"({' / '.join(f'{h * 1e3:g}' for h in op['physics_dt_s'])} ms, "
+          f"control period {op['control_period_s'] * 1e3:g} ms, "
+          f"{op['profile'].split(':')[0]}) the observed order is {_g(op['mujoco']['observed_order'], 4)} for MuJoCo "
+          f"(errors {' / '.join(_g(e) for e in op['mujoco']['max_angle_error_vs_finest_rad'])} rad) and "
+          f"{_g(op['analytic']['observed_order'], 4)} for the analytic plant "
+          f"({' / '.join(_g(e) for e in op['analytic']['max_angle_error_vs_finest_rad'])} rad): RK4's 4. "
+          "The difference of the two plants does not shrink with the step (last column above): it is the model "
+          "difference, not integration error."]
+    L += [""] + [f"![{f}]({f})" for f in files if f.startswith(("trajectory_", "convergence"))]
+    cl = j["trajectories"]["closed_loop"]
+    if cl:
+        L += ["", "### Closed loop, Cases I-III", "",
+              "| case | controller | set | realistic sensors | peak pitch [deg] | "
+              "MuJoCo − analytic max pitch / yaw [deg] | RMS pitch / yaw [deg] | "
+              "tracking RMS MuJoCo / analytic, pitch [deg] |", "|---|---|---|---|---:|---:|---:|---:|"]
+        for name, c in cl.items():
+            e, tr = c["mujoco_vs_analytic"], c["tracking_rms_deg"]
+            L.append(f"| {name} | {c['controller']} | {c['params']} | {c['realistic_sensors']} | "
+                     f"{c['peak_abs_pitch_deg']:.2f} | {_g(e['max_deg']['pitch'])} / {_g(e['max_deg']['yaw'])} | "
+                     f"{_g(e['rms_deg']['pitch'])} / {_g(e['rms_deg']['yaw'])} | "
+                     f"{_g(tr['mujoco']['pitch'])} / {_g(tr['analytic']['pitch'])} |")
+        L += ["", "![closed loop](closed_loop.png)"]
+    lim = j["limits"]
+    g, lag, qz, st = lim["rotor_geometry"], lim["rotor_lag"], lim["quantization"], lim["stiffness"]
+    L += ["", "## Where the analytic model stops describing the physics", "",
+          f"Thresholds: an effect is described while it changes the response by less than "
+          f"{' or '.join(f'{t:.0%}' for t in MODEL_TOLS)} (of the analytic torque, or of the motion's peak angle).", "",
+          f"- **Rotor geometry** (measured from MuJoCo's moment arms; deviation from cos θ "
+          f"{_g(g['max_deviation_from_cos_theta'])}): the yaw input torque is off by {g['at_10_deg']:.2%} at 10 deg "
+          f"and {g['at_30_deg']:.2%} at 30 deg; it reaches 1 % at {g['pitch_deg_at_error']['1%']:.2f} deg and 5 % at "
+          f"{g['pitch_deg_at_error']['5%']:.2f} deg of pitch.",
+          f"- **Rotor lag** ({lag['what']}): "
+          + "; ".join(f"tau {t:g} s: {max(r.values()):.2%}" for t, r in zip(lag["rotor_tau_s"], lag["relative_change"]))
+          + ". " + "; ".join(f"within {k}: {w['reading']}" + (f", largest tau {w['value']:g} s" if w["value"] else "")
+                             for k, w in lag["largest_tau_within"].items()) + ".",
+          f"- **Encoder quantization** ({qz['what']}): resolution {qz['resolution_deg']['pitch']:.4f} / "
+          f"{qz['resolution_deg']['yaw']:.4f} deg (pitch / yaw); measured-angle error up to "
+          f"{qz['max_angle_measurement_error_deg']['pitch']:.4f} / "
+          f"{qz['max_angle_measurement_error_deg']['yaw']:.4f} deg; "
+          f"differentiated-rate error RMS {qz['rms_rate_measurement_error_deg_s']['pitch']:.3g} / "
+          f"{qz['rms_rate_measurement_error_deg_s']['yaw']:.3g} deg/s; the closed loop's angles change by up to "
+          f"{qz['closed_loop_change']['max_deg']['pitch']:.3g} / {qz['closed_loop_change']['max_deg']['yaw']:.3g} deg "
+          f"({max(qz['relative_change'].values()):.2%} of the peak).",
+          f"- **Stiffness** ({st['what']}): "
+          + "; ".join(f"Ksp {100 * e:g} % short: {max(r.values()):.2%}" for e, r in zip(st["stiffness_error"],
+                                                                                      st["relative_change"]))
+          + ". " + "; ".join(f"within {k}: {w['reading']}"
+                             + (f", largest error {100 * w['value']:g} %" if w["value"] else "")
+                             for k, w in st["largest_stiffness_error_within"].items())
+          + ". Without stiffness the same voltages turn the beam through "
+          f"{st['without_stiffness']['max_pitch_deg']:.0f} deg (with it the pitch stays within "
+          f"{st['without_stiffness']['max_pitch_with_stiffness_deg']:.1f} deg): the paper's "
+          f"model does not describe Quanser's AERO in open loop. Ksp·θ reaches 5 % of the pitch authority "
+          f"({st['pitch_authority_Nm']:.4f} N m) at {st['pitch_deg_where_stiffness_is_5pc_of_authority']:.2f} deg. "
+          "Restoring torque of Quanser's stiffness against the paper set's gravity term: " + "; ".join(
+              f"{k.replace('_deg', '')} deg: {t['quanser_stiffness_Nm']:.4f} against {t['paper_gravity_Nm']:.4f} N m"
+              for k, t in st["restoring_torque"].items()) + ".",
+          "", "![limits](limits.png)", ""]
+    return "\n".join(L)
+
+
+def write_report(v: Validation, out: Path) -> dict:
+    """Write report.json, report.md and the figures into ``out``; returns the JSON document."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = _plots(v, out)
+    doc = v.to_json()
+    doc["figures"] = files
+    (out / "report.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (out / "report.md").write_text(markdown(v, files))
+    return doc

@@ -1,0 +1,38 @@
+"""The MAVLink bridge: the same controller drives the twin or the real AERO, and ground stations connect.
+
+MAVLink 2, common dialect only (``pymavlink.dialects.v20.common``), with this package's own socket
+handling so timing and tests do not depend on ``mavutil``'s module-level state.
+
+Modules
+-------
+frames
+    Splitting bytes into MAVLink frames, decoding them, and the exact-double packing the bridge uses.
+links
+    One connection per URL (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``, serial), each a
+    :class:`~twin.io.mavlink.links.Channel` with its own sequence numbers and signing.
+signing
+    MAVLink 2 message signing: key files, signing outgoing frames, checking incoming ones.
+router
+    Forwarding frames between links as a MAVLink router does.
+params
+    The parameter protocol (list, read, set with the echoed value) and the parameter tables of the
+    vehicle and of the controller.
+watchdog
+    The command watchdog and the controller-heartbeat monitor, on the monotonic clock.
+protocol
+    The message set: what the vehicle publishes and what it accepts, and how each is encoded.
+vehicle
+    :class:`~twin.io.mavlink.vehicle.Vehicle`, which serves any Plant as MAVLink system 1, component 1.
+settings, stats
+    The vehicle's parameter table; its counters, timing samples and per-step log layout.
+remote_plant
+    :class:`~twin.io.mavlink.remote_plant.RemotePlant`, the Plant a controller uses over MAVLink.
+tunables
+    The controller's parameters (gains, desired gains, learning rates) as a parameter table.
+fly
+    ``fly``: the closed loop of ``run`` against a vehicle, with the same summary and figures.
+bench
+    Lockstep speed and realtime latency, for the benchmark.
+
+See docs/mavlink.md for the message set, rates, timing and how to connect ground stations.
+"""

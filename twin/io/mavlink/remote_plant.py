@@ -1,0 +1,414 @@
+"""The Plant a controller uses to drive a vehicle over MAVLink.
+
+:class:`RemotePlant` implements :class:`twin.plants.base.Plant` on top of one MAVLink channel, so
+:func:`twin.sim.loop.run_loop` runs unchanged against a remote twin or the real stand. It is also the
+controller's MAVLink component (system 1, MAV_COMP_ID_ONBOARD_COMPUTER): it sends HEARTBEAT at 1 Hz
+and serves the controller's parameters while the loop runs, between control steps, in the loop's
+own thread (so a change lands between two updates, never inside one).
+
+Per step
+--------
+``lockstep``
+    Send the command answering the last measurement; wait for the measurement of the next step.
+    If the reply does not come within ``resend_s`` the same command is sent again (the vehicle
+    answers a repeated command by repeating its measurement, never by stepping twice).
+``realtime``
+    Send the command; wait for the next tick's measurement. When a later tick's measurement arrives
+    first, the one in between was lost on the way: the last measurement is held in its place
+    (zero-order hold, counted as ``held``), as a sampled controller with a missed sample does, and
+    the loop stays on the vehicle's clock.
+
+Either way, a vehicle that disarms (failsafe, a ground station's disarm) ends the run with
+:class:`VehicleStopped`, and :meth:`close` disarms and leaves 0 V.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from twin.core.errors import UserError
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.links import Channel, wait
+from twin.io.mavlink.param_protocol import ParamServer, ParamTable
+from twin.core.measurement import Measurement
+
+#: Messages a controller does not need to decode (telemetry meant for ground stations).
+SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+SPIN_S = 0.0003   # lockstep: busy-poll this long for the reply before sleeping in select
+
+
+class VehicleStopped(UserError):
+    """The vehicle disarmed or stopped answering during a run (the reason is in the message)."""
+
+    def __init__(self, message: str):
+        super().__init__(message, exit_code=3)
+
+
+@dataclass
+class LinkStats:
+    """What the remote plant saw of the link (reported by ``fly``)."""
+
+    steps: int = 0
+    resent: int = 0
+    held: int = 0
+    stale: int = 0
+    round_trip_s: list = field(default_factory=list)     # lockstep: command sent -> measurement received
+    compute_s: list = field(default_factory=list)        # measurement received -> command sent
+    vehicle_latency_ms: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        def pct(xs):
+            if not xs:
+                return None
+            a = np.asarray(xs) * 1e3
+            return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+                    "max_ms": float(a.max())}
+        return {"steps": self.steps, "resent": self.resent, "held_measurements": self.held,
+                "stale_measurements": self.stale, "round_trip": pct(self.round_trip_s),
+                "controller_compute": pct(self.compute_s), "vehicle_reported": dict(self.vehicle_latency_ms)}
+
+
+class RemotePlant:
+    """A vehicle behind a MAVLink channel, as a Plant.
+
+    Parameters
+    ----------
+    channel : Channel
+        The control link, with this component's ids (1, 191) and the signing key if any.
+    tunables : ParamTable, optional
+        The controller's parameters, served as this component.
+    connect_timeout_s : float
+        How long to wait for the vehicle's heartbeat and parameters.
+    resend_s : float
+        Lockstep: resend a command whose reply has not come in this long.
+    give_up_s : float
+        A vehicle silent this long during a run has stopped answering.
+    log : callable, optional
+        ``log(level, text)`` for the vehicle's STATUSTEXT and the link's events.
+    """
+
+    def __init__(self, channel: Channel, *, tunables: ParamTable | None = None, connect_timeout_s: float = 5.0,
+                 resend_s: float = 0.02, give_up_s: float = 2.0, log=None, clock=time.monotonic):
+        self.channel = channel
+        self.clock = clock
+        self.log = log or (lambda level, text: None)
+        self.resend_s = resend_s
+        self.give_up_s = give_up_s
+        self.own = (channel.mav.srcSystem, channel.mav.srcComponent)
+        self.vehicle = P.VEHICLE_ID
+        self.server = ParamServer(tunables or ParamTable([]), self.own, self._send, self._notify)
+        self.stats = LinkStats()
+        self.vehicle_params: dict[str, float] = {}
+        self.vehicle_armed = False
+        self.vehicle_failsafe = False
+        self.last_text = ""
+        self._acks: dict[int, int] = {}
+        self._meas: dict[int, tuple[Measurement, int, int, float]] = {}   # step -> (m, flags, stamp, arrival)
+        self._echo: dict[str, float] = {}
+        self._next_heartbeat = 0.0
+        self._expect_armed = False
+        self._k = 0
+        self._last: tuple[Measurement, int, float] | None = None   # (m, stamp, arrival)
+        self._max_stamp = -1
+        self._min_stamp = 0
+        self._param_count = None
+        self._param_indices: set[int] = set()
+        self._handlers = {
+            mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: self._on_measurement,
+            mavlink.MAVLINK_MSG_ID_COMMAND_ACK: self._on_ack,
+            mavlink.MAVLINK_MSG_ID_PARAM_VALUE: self._on_param_value,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
+            mavlink.MAVLINK_MSG_ID_STATUSTEXT: self._on_text,
+            mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._on_named_value,
+        }
+        self.control_period = math.nan
+        self.v_max = math.nan
+        self.mode = "unknown"
+        self._connect(connect_timeout_s)
+
+    # -- plumbing ----------------------------------------------------------------------------------
+    def _send(self, *msgs) -> None:
+        self.channel.send(*msgs)
+
+    def _notify(self, severity: int, text: str) -> None:
+        self._send(P.statustext_message(severity, text))
+        self.log("info" if severity > mavlink.MAV_SEVERITY_WARNING else "warning", text)
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0
+            self._send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                         mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                         mavlink.MAV_STATE_ACTIVE, 3))
+
+    def poll(self) -> None:
+        """Handle what has arrived: measurements are kept, parameters served, events logged."""
+        for frame in self.channel.receive():
+            if self.server.handle(frame):
+                continue
+            if (frame.sysid, frame.compid) != self.vehicle:
+                continue
+            h = self._handlers.get(frame.msgid)
+            if h is not None:
+                h(frame.msg)
+        self._heartbeat(self.clock())
+
+    def _on_measurement(self, msg) -> None:
+        if not P.is_measurement(msg):
+            return
+        stamp = int(msg.time_usec)
+        self._max_stamp = max(self._max_stamp, stamp)
+        if stamp < self._min_stamp:
+            self.stats.stale += 1          # from before the last reset
+            return
+        step, m, flags = P.read_measurement(msg, self.control_period if math.isfinite(self.control_period) else 0.0)
+        self._meas[step] = (m, flags, stamp, self.clock())
+        if len(self._meas) > 64:
+            for k in sorted(self._meas)[:-32]:
+                del self._meas[k]
+
+    def _on_ack(self, msg) -> None:
+        self._acks[msg.command] = msg.result
+
+    def _on_param_value(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+        self.vehicle_params[name] = float(msg.param_value)
+        self._echo[name] = float(msg.param_value)
+        self._param_count = int(msg.param_count)
+        if 0 <= msg.param_index < 0xFFFF:
+            self._param_indices.add(int(msg.param_index))
+
+    def _on_heartbeat(self, msg) -> None:
+        self.vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.vehicle_failsafe = msg.system_status == mavlink.MAV_STATE_CRITICAL
+        if self._expect_armed and not self.vehicle_armed:
+            raise VehicleStopped(f"the vehicle disarmed during the run ({self.last_text or 'no reason given'}).")
+
+    def _on_text(self, msg) -> None:
+        self.last_text = P.text_of(msg)
+        self.log("warning" if msg.severity <= mavlink.MAV_SEVERITY_WARNING else "info", f"vehicle: {self.last_text}")
+
+    def _on_named_value(self, msg) -> None:
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode("ascii", "replace")
+        self.stats.vehicle_latency_ms[name] = float(msg.value)
+
+    def _await(self, done, timeout_s: float, what: str, resend=None, first_wait: bool = False):
+        """Poll until ``done()`` is true, resending with ``resend()`` every ``resend_s``.
+
+        ``first_wait`` skips the poll before the first wait (a reply cannot be there yet).
+        """
+        start = self.clock()
+        next_resend = start + self.resend_s
+        if first_wait:
+            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+        while True:
+            self.poll()
+            r = done()
+            if r:
+                return r
+            now = self.clock()
+            if now - start > timeout_s:
+                raise VehicleStopped(f"no {what} from the vehicle on {self.channel.link.spec.url} "
+                                     f"within {timeout_s:g} s.")
+            if resend is not None and now >= next_resend:
+                resend()
+                next_resend = now + self.resend_s
+            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+
+    # -- connecting and parameters -------------------------------------------------------------------
+    def _connect(self, timeout_s: float) -> None:
+        """Wait for the vehicle's whole parameter list (its settings say what kind of vehicle it is)."""
+        self._heartbeat(self.clock())
+        request = mavlink.MAVLink_param_request_list_message(*self.vehicle)
+        self._send(request)
+
+        def complete():
+            return self._param_count is not None and len(self._param_indices) >= self._param_count
+
+        def ask_again():
+            if self._param_count is None:
+                self._send(request)
+                return
+            for i in range(self._param_count):        # only what is missing, by index
+                if i not in self._param_indices:
+                    self._send(mavlink.MAVLink_param_request_read_message(*self.vehicle, b"", i))
+        try:
+            self._await(complete, timeout_s, "heartbeat and parameters", resend=ask_again)
+        except VehicleStopped:
+            raise UserError(f"no vehicle answered on {self.channel.link.spec.url} within {timeout_s:g} s "
+                            "(is 'aero-twin vehicle' running, with the same link and signing key?).") from None
+        missing = {"CTRL_RATE", "VOLT_MAX", "LOCKSTEP"} - self.vehicle_params.keys()
+        if missing:
+            raise UserError(f"the MAVLink system on {self.channel.link.spec.url} is not an aero-twin vehicle "
+                            f"(it has no {', '.join(sorted(missing))} parameter).")
+        self.control_period = 1.0 / self.vehicle_params["CTRL_RATE"]
+        self.v_max = self.vehicle_params["VOLT_MAX"]
+        self.mode = "lockstep" if self.vehicle_params["LOCKSTEP"] == 1.0 else "realtime"
+
+    def set_vehicle_param(self, name: str, value: float, timeout_s: float = 2.0) -> float:
+        """Set a vehicle parameter; returns the value the vehicle echoed (the old one if it refused).
+
+        An echo of the new value settles it at once; any other value is taken as the refusal only
+        after two resend intervals, so a PARAM_VALUE still in flight from the parameter list cannot
+        pass for the answer.
+        """
+        self._echo.pop(name, None)
+        want = float(np.float32(value)) if math.isfinite(value) else value
+        msg = mavlink.MAVLink_param_set_message(self.vehicle[0], self.vehicle[1], name.encode("ascii"),
+                                                float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+        self._send(msg)
+        sent = self.clock()
+
+        def answered():
+            got = self._echo.get(name)
+            return got is not None and (got == want or self.clock() - sent > 2 * self.resend_s)
+        self._await(answered, timeout_s, f"echo of {name}", resend=lambda: self._send(msg))
+        if name == "VOLT_MAX":
+            self.v_max = self._echo[name]
+        return self._echo[name]
+
+    def _command(self, msg, timeout_s: float = 2.0, done=None) -> int:
+        """Send a COMMAND_LONG until its ACK (and ``done()``, if given) arrive; returns the result.
+
+        Each retransmission increments ``confirmation``, so the vehicle knows a repeat from a new
+        command and acknowledges it again without acting twice.
+        """
+        self._acks.pop(msg.command, None)
+        msg.confirmation = 0
+        self._send(msg)
+
+        def resend():
+            msg.confirmation = min(255, msg.confirmation + 1)
+            self._send(msg)
+
+        def finished():
+            result = self._acks.get(msg.command)
+            if result is None:
+                return None
+            if result == mavlink.MAV_RESULT_ACCEPTED and done is not None and not done():
+                return None
+            return (result,)
+        return self._await(finished, timeout_s, f"COMMAND_ACK for command {msg.command}", resend=resend)[0]
+
+    def arm(self, arm: bool = True) -> bool:
+        """Arm (or disarm) the vehicle; True if it accepted."""
+        result = self._command(P.arm_message(arm, self.vehicle))
+        return result == mavlink.MAV_RESULT_ACCEPTED
+
+    # -- the Plant interface ------------------------------------------------------------------------
+    def reset(self, initial_state=None) -> Measurement:
+        """Disarm, reset the vehicle to ``initial_state``, arm it, and return the first measurement."""
+        self._expect_armed = False
+        self.arm(False)            # whatever state it is in (a previous controller may have left it armed)
+        self._meas.clear()
+        msg = P.reset_message(initial_state, self.vehicle)
+        msg.param7 = 1.0                       # arm right after the reset: the first tick is ours
+        self._min_stamp = self._max_stamp + 1  # what was measured so far is from before the reset
+        self._acks.pop(msg.command, None)
+        msg.confirmation = 0
+        self._send(msg)
+
+        def resend():
+            msg.confirmation = min(255, msg.confirmation + 1)
+            self._send(msg)
+
+        def finished():
+            result = self._acks.get(msg.command)
+            if result is not None and result != mavlink.MAV_RESULT_ACCEPTED:
+                return (result,)
+            first = self._first_measurement()
+            # In realtime an armed measurement proves the reset even if its ACK was lost; waiting
+            # for a resent ACK would let the command watchdog expire before the first command.
+            if first is not None and (result is not None or self.mode == "realtime"):
+                return (mavlink.MAV_RESULT_ACCEPTED,)
+            return None
+        result = self._await(finished, self.give_up_s, "reset acknowledgement and first measurement",
+                             resend=resend)[0]
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise VehicleStopped(f"the vehicle refused the reset ({self.last_text or f'result {result}'}).")
+        step = self._first_measurement()
+        m, flags, stamp, arrival = self._meas.pop(step)
+        self._k = step
+        self._min_stamp = stamp + 1     # anything older is from before the reset, whatever its step number
+        for k in [k for k, v in self._meas.items() if v[2] < stamp]:
+            del self._meas[k]
+        if not flags & P.FLAG_ARMED:
+            raise VehicleStopped(f"the vehicle did not arm after the reset ({self.last_text or 'no reason given'}).")
+        self.vehicle_armed = True
+        self._expect_armed = True
+        self._last = (m, stamp, arrival)
+        return m
+
+    def _first_measurement(self) -> int | None:
+        """Step of the first measurement after the reset: 0 in lockstep; in realtime the earliest that
+        arrived (step 0 may have been lost; the loop then runs a constant few periods behind the
+        vehicle's count, which only shifts when a DIST_START falls)."""
+        if self.mode == "lockstep":
+            return 0 if 0 in self._meas else None
+        armed = [k for k, v in self._meas.items() if v[1] & P.FLAG_ARMED]
+        return min(armed) if armed else None
+
+    def step(self, volts) -> Measurement:
+        if self._last is None:
+            raise RuntimeError("RemotePlant.step called before reset")
+        m_prev, stamp, arrival = self._last
+        cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
+        sent = self.clock()
+        self.stats.compute_s.append(sent - arrival)
+        self._send(cmd)
+        want = self._k + 1
+        if self.mode == "lockstep":
+            got = self._await(lambda: self._meas.get(want), self.give_up_s, f"measurement of step {want}",
+                              resend=self._resender(cmd), first_wait=True)
+            self.stats.round_trip_s.append(self.clock() - sent)
+        else:
+            got = self._realtime_wait(want, arrival)
+        m, flags, new_stamp, new_arrival = got
+        self._meas.pop(want, None)
+        if not flags & P.FLAG_ARMED:
+            self._expect_armed = False
+            self.vehicle_failsafe = bool(flags & P.FLAG_FAILSAFE)
+            why = "its failsafe" if self.vehicle_failsafe else (self.last_text or "no reason given")
+            raise VehicleStopped(f"the vehicle disarmed during the run ({why}).")
+        self._k = want
+        self._last = (m, new_stamp, new_arrival)
+        self.stats.steps += 1
+        return m
+
+    def _resender(self, cmd):
+        def resend():
+            self.stats.resent += 1
+            self._send(cmd)
+        return resend
+
+    def _realtime_wait(self, want: int, prev_arrival: float):
+        """The measurement of step ``want``; if a later one arrives first, ``want`` was lost: hold the last."""
+        while True:
+            self.poll()
+            got = self._meas.get(want)
+            if got is not None:
+                return got
+            now = self.clock()
+            if any(k > want for k in self._meas):
+                self.stats.held += 1
+                m_prev, stamp, _ = self._last
+                held = Measurement(want * self.control_period, m_prev.angles, m_prev.rates, m_prev.state,
+                                   m_prev.volts, m_prev.accel, m_prev.disturbance)
+                return held, P.FLAG_ARMED, stamp + P.stamp_us(self.control_period), now
+            if now - prev_arrival > self.give_up_s:
+                raise VehicleStopped(f"no measurement from the vehicle for {self.give_up_s:g} s.")
+            wait([self.channel], min(0.05, self.give_up_s))
+
+    def close(self) -> None:
+        """Disarm the vehicle, which then applies 0 V."""
+        self._expect_armed = False
+        try:
+            self.arm(False)
+        except VehicleStopped:
+            pass

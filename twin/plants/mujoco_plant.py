@@ -1,0 +1,423 @@
+"""The MuJoCo twin: models/aero.xml with a parameter set applied through MjSpec, and its Plant.
+
+There is one model file. :func:`apply_params` writes a :class:`~twin.core.params.ParamSet` into a spec
+loaded from it (inertials, damping, stiffness, rotor positions, gears, voltage range, gravity, time
+step), so no XML is copied per parameter set. models/README.md derives why the result has the
+paper's mass matrix and bias forces at every pitch angle and the torques ``K @ V`` at zero pitch.
+
+Axis order. MuJoCo's generalized coordinates are ``(yaw, pitch)`` (the yoke's hinge comes first in
+the tree); the project's are ``(theta, psi) = (pitch, yaw)``. :class:`AxisMap` is the one place that
+maps between them; nothing else in the project indexes ``qpos`` or ``qvel``.
+
+Where models/ is found. Repository-relative (``twin/../models``), which is right for a checkout and
+an editable install. If that is absent, package data ``twin/models/*.xml`` is used (pyproject.toml
+already lists it), which a non-editable install has once the build copies ``models/*.xml`` there;
+the build does not do that yet. :func:`models_dir` says which one it uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
+from twin.plants.base import SimulatedPlant
+
+#: Names of the elements of models/aero.xml that a parameter set changes.
+PITCH_JOINT, YAW_JOINT = "pitch", "yaw"
+BEAM_BODY, YOKE_BODY = "beam", "yoke"
+PITCH_ROTOR, YAW_ROTOR = "pitch_rotor", "yaw_rotor"
+PITCH_MOUNT, YAW_MOUNT = "pitch_rotor_mount", "yaw_rotor_mount"
+BEAM_TUBE = "beam_tube"
+LEVEL_KEY = "level"
+
+
+class MujocoWarningError(RuntimeError):
+    """MuJoCo raised a warning while stepping (an instability, a NaN, a bad control).
+
+    MuJoCo's own reaction to such a warning is to reset the state silently; the twin refuses to go
+    on with a state that is not the integral of its dynamics.
+    """
+
+
+# -- where the model files are -------------------------------------------------------------------
+def models_dir() -> Path:
+    """Directory holding aero.xml and scene.xml.
+
+    The repository's ``models/`` next to the ``twin`` package if present, else package data
+    ``twin/models/`` of an installed distribution.
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither holds ``aero.xml`` (an installation fault, not a user error).
+    """
+    repo = Path(__file__).resolve().parents[2] / "models"
+    if (repo / "aero.xml").is_file():
+        return repo
+    packaged = Path(str(resources.files("twin").joinpath("models")))
+    if (packaged / "aero.xml").is_file():
+        return packaged
+    raise FileNotFoundError(f"aero.xml is neither in {repo} nor in the installed package ({packaged}).")
+
+
+def model_path(scene: bool = False) -> Path:
+    """Path of ``aero.xml`` or, with ``scene=True``, ``scene.xml``."""
+    return models_dir() / ("scene.xml" if scene else "aero.xml")
+
+
+# -- what a parameter set means for the model ----------------------------------------------------
+def side_inertia(p: ParamSet) -> float:
+    """The beam's equal inertias about its long axis and its vertical axis, ``Is``, kg m^2.
+
+    The paper's yaw inertia ``Jy + m l_cm^2 cos^2(theta)`` has no ``sin^2(theta)`` term, which needs
+    the beam's inertias about x (along the beam) and z to be equal (models/README.md, step 3).
+    ``Is`` must satisfy the triangle inequality of the beam's principal inertias ``(Is, Jp, Is)``,
+    i.e. ``Is >= Jp/2``, and leave the yoke a positive inertia ``Jy - Is``. The rule: the midpoint
+    of ``[Jp/2, Jy]``, which keeps a margin to both bounds. The dynamics do not depend on the choice.
+
+    Raises
+    ------
+    UserError
+        If ``Jy <= Jp/2``: no rigid beam and yoke give the paper's constant ``Jy``.
+    """
+    lo, hi = 0.5 * p.Jp, p.Jy
+    if not hi > lo * (1.0 + 1e-9):
+        raise UserError(
+            f"parameter set '{p.name}': Jy = {p.Jy:g} kg m^2 must exceed Jp/2 = {lo:g} kg m^2, otherwise no rigid "
+            f"beam and yoke have the model's inertias (the MuJoCo model needs Jp/2 <= Is < Jy)."
+        )
+    return 0.5 * (lo + hi)
+
+
+def trim_volts(p: ParamSet) -> np.ndarray:
+    """Voltages ``(V_p, V_y)`` that hold the beam level at rest: ``K V = (m g l_cm, 0)``, clipped to ±v_max."""
+    v = np.linalg.solve(p.K, np.array([p.m * p.g * p.l_cm, 0.0]))
+    return np.clip(v, -p.v_max, p.v_max)
+
+
+def apply_params(spec: mujoco.MjSpec, p: ParamSet, physics_dt: float = 1e-3) -> None:
+    """Write the parameter set ``p`` into a spec of aero.xml (or of scene.xml, which includes it).
+
+    Parameters
+    ----------
+    spec : mujoco.MjSpec
+        Loaded from models/aero.xml or models/scene.xml; changed in place.
+    p : ParamSet
+    physics_dt : float
+        MuJoCo time step, s.
+
+    Raises
+    ------
+    UserError
+        If ``p`` admits no beam inertia (see :func:`side_inertia`).
+    """
+    i_side = side_inertia(p)
+    spec.option.timestep = physics_dt
+    spec.option.gravity = [0.0, 0.0, -p.g]
+
+    beam = spec.body(BEAM_BODY)
+    beam.mass = p.m
+    beam.ipos = [p.l_cm, 0.0, 0.0]
+    beam.iquat = [1.0, 0.0, 0.0, 0.0]
+    beam.inertia = [i_side, p.Jp, i_side]
+    yoke = spec.body(YOKE_BODY)
+    yoke.ipos = [0.0, 0.0, 0.0]
+    yoke.iquat = [1.0, 0.0, 0.0, 0.0]
+    i_yoke = p.Jy - i_side
+    yoke.inertia = [i_yoke, i_yoke, i_yoke]
+
+    pitch, yaw = spec.joint(PITCH_JOINT), spec.joint(YAW_JOINT)
+    _set_linear(pitch, "damping", p.Dp)
+    _set_linear(yaw, "damping", p.Dy)
+    _set_linear(pitch, "stiffness", p.Ksp)
+    _set_linear(yaw, "stiffness", 0.0)
+    pitch.springref = 0.0
+
+    spec.frame(PITCH_MOUNT).pos = [p.r_p, 0.0, 0.0]
+    spec.frame(YAW_MOUNT).pos = [-p.r_y, 0.0, 0.0]
+    spec.geom(BEAM_TUBE).fromto = [-p.r_y, 0.0, 0.0, p.r_p, 0.0, 0.0]
+
+    pr, yr = spec.actuator(PITCH_ROTOR), spec.actuator(YAW_ROTOR)
+    pr.gear = [0.0, 0.0, p.Kpp / p.r_p, 0.0, 0.0, p.Kyp]
+    yr.gear = [0.0, 0.0, p.Kyy / p.r_y, 0.0, 0.0, p.Kpy]
+    for act in (pr, yr):
+        act.ctrlrange = [-p.v_max, p.v_max]
+
+    key = spec.key(LEVEL_KEY)
+    key.qpos = [0.0, 0.0]
+    key.qvel = [0.0, 0.0]
+    key.ctrl = trim_volts(p).tolist()
+
+
+def _set_linear(joint, attribute: str, value: float) -> None:
+    """Set a joint's linear damping or stiffness coefficient, the higher-order ones to zero.
+
+    MuJoCo 3 stores these as scalars; MuJoCo 4 as polynomial coefficients whose first entry is
+    the linear one.
+    """
+    current = getattr(joint, attribute)
+    if np.ndim(current):
+        new = np.zeros(np.shape(current))
+        new[0] = value
+        setattr(joint, attribute, new)
+    else:
+        setattr(joint, attribute, value)
+
+
+def load_spec(p: ParamSet, physics_dt: float = 1e-3, scene: bool = False) -> mujoco.MjSpec:
+    """A spec of aero.xml (or scene.xml) with ``p`` applied, not yet compiled."""
+    spec = mujoco.MjSpec.from_file(str(model_path(scene)))
+    apply_params(spec, p, physics_dt)
+    return spec
+
+
+def build_model(p: ParamSet, physics_dt: float = 1e-3, scene: bool = False) -> mujoco.MjModel:
+    """Compile the AERO with parameter set ``p``.
+
+    Parameters
+    ----------
+    p : ParamSet
+    physics_dt : float
+        Time step, s.
+    scene : bool
+        Compile models/scene.xml (floor, lights, cameras; for rendering) instead of aero.xml alone.
+        The dynamics are the same.
+    """
+    return load_spec(p, physics_dt, scene).compile()
+
+
+def dynamics_model(p: ParamSet, physics_dt: float = 1e-3) -> mujoco.MjModel:
+    """models/aero.xml with ``p`` applied and the visual elements removed: what the plants step.
+
+    Geoms, meshes, materials and sensors carry no dynamics in models/aero.xml (``contype =
+    conaffinity = 0``, ``mass = 0``, ``inertiafromgeom = false``); without them a step costs a
+    quarter less (RK4: 9.1 against 12.2 us, mostly the six sensors evaluated at every stage) and the
+    trajectory is the same bit for bit.
+    """
+    spec = load_spec(p, physics_dt)
+    for group in (spec.geoms, spec.meshes, spec.materials, spec.sensors):
+        for element in list(group):
+            spec.delete(element)
+    return spec.compile()
+
+
+def model_xml(p: ParamSet, physics_dt: float = 1e-3) -> str:
+    """The MJCF text of aero.xml with ``p`` applied (what a log attaches to say which model ran).
+
+    MuJoCo's XML writer prints 6 significant digits; the attributes a parameter set changes are
+    rewritten at full (round-trip) precision, so the text compiles to exactly the same dynamics.
+    """
+    spec = load_spec(p, physics_dt)
+    spec.compile()
+    return _restore_precision(spec.to_xml(), spec)
+
+
+#: (tag, XML attribute) -> spec attribute, for the attributes :func:`apply_params` writes.
+_APPLIED_ATTRIBUTES = {
+    ("inertial", "pos"): "ipos", ("inertial", "mass"): "mass", ("inertial", "diaginertia"): "inertia",
+    ("joint", "damping"): "damping", ("joint", "stiffness"): "stiffness", ("joint", "springref"): "springref",
+    ("frame", "pos"): "pos",
+    ("general", "gear"): "gear", ("general", "ctrlrange"): "ctrlrange",
+    ("motor", "gear"): "gear", ("motor", "ctrlrange"): "ctrlrange",
+    ("key", "qpos"): "qpos", ("key", "qvel"): "qvel", ("key", "ctrl"): "ctrl",
+    ("option", "timestep"): "timestep", ("option", "gravity"): "gravity",
+}
+
+
+def _restore_precision(xml: str, spec: mujoco.MjSpec) -> str:
+    """Rewrite the applied numeric attributes of ``xml`` with the spec's values at full precision."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    parents = {child: parent for parent in root.iter() for child in parent}
+    finders = {"joint": spec.joint, "frame": spec.frame, "general": spec.actuator, "motor": spec.actuator,
+               "key": spec.key}
+    for elem in root.iter():
+        if elem.tag == "option":
+            owner = spec.option
+        elif elem.tag == "inertial":
+            owner = spec.body(parents[elem].get("name", ""))
+        elif elem.tag in finders and elem.get("name"):
+            owner = finders[elem.tag](elem.get("name"))
+        else:
+            continue
+        if owner is None:
+            continue
+        for attr, text in elem.attrib.items():
+            spec_attr = _APPLIED_ATTRIBUTES.get((elem.tag, attr))
+            if spec_attr is None:
+                continue
+            values = np.ravel(getattr(owner, spec_attr))
+            n = len(text.split())
+            if values.size >= n:
+                elem.set(attr, " ".join(repr(float(v)).removesuffix(".0") for v in values[:n]))
+    return ET.tostring(root, encoding="unicode")
+
+
+# -- the one place that knows MuJoCo's coordinate order -------------------------------------------
+@dataclass(frozen=True)
+class AxisMap:
+    """Indices of (pitch, yaw) in MuJoCo's ``qpos`` and ``qvel`` / ``qacc`` / ``qfrc_*``.
+
+    ``data.qpos[axes.qpos]`` is ``(theta, psi)``; ``data.qvel[axes.dof]`` is their rates.
+    """
+
+    qpos: np.ndarray
+    dof: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> "AxisMap":
+        """Look the two hinges up by name in a compiled model."""
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in (PITCH_JOINT, YAW_JOINT)]
+        if min(ids) < 0:
+            raise RuntimeError("the model lacks a hinge named 'pitch' or 'yaw'")
+        return cls(qpos=model.jnt_qposadr[ids].copy(), dof=model.jnt_dofadr[ids].copy())
+
+
+def mass_matrix(model: mujoco.MjModel, data: mujoco.MjData, axes: AxisMap | None = None) -> np.ndarray:
+    """MuJoCo's joint-space mass matrix at ``data``'s last forward pass, rows and columns (pitch, yaw).
+
+    Parameters
+    ----------
+    model, data : MuJoCo model and data after ``mj_forward`` (or a step).
+    axes : AxisMap, optional
+        Looked up from ``model`` if not given.
+
+    Returns
+    -------
+    ndarray, shape (2, 2), kg m^2
+    """
+    axes = axes or AxisMap.of(model)
+    full = np.zeros((model.nv, model.nv))
+    try:
+        mujoco.mj_fullM(model, data, full)  # MuJoCo >= 3.5: (m, d, dst)
+    except TypeError:
+        mujoco.mj_fullM(model, full, data.qM)  # older: (m, dst, M)
+    return full[np.ix_(axes.dof, axes.dof)]
+
+
+# -- the plant ----------------------------------------------------------------------------------
+class MujocoPlant(SimulatedPlant):
+    """The MuJoCo twin behind the Plant interface.
+
+    Voltage clamping, the disturbance, rotor lag and sensors are those of
+    :class:`~twin.plants.base.SimulatedPlant`; this class only advances MuJoCo. Voltages go to the
+    actuators ``pitch_rotor`` and ``yaw_rotor``; a disturbance torque goes to ``qfrc_applied``.
+    ``model`` is :func:`dynamics_model` (no geoms, meshes or sensors: nothing to render; use
+    :func:`build_model` for that).
+
+    Parameters
+    ----------
+    params : ParamSet
+        True parameters of the helicopter.
+    control_period, physics_dt, disturbance, realism
+        As for :class:`~twin.plants.base.SimulatedPlant`; ``physics_dt`` becomes MuJoCo's time step.
+
+    Raises
+    ------
+    MujocoWarningError
+        From :meth:`step` if MuJoCo warns (instability, NaN) while stepping.
+    """
+
+    name = "mujoco"
+
+    def __init__(self, params: ParamSet, control_period: float = 1e-3, physics_dt: float | None = None,
+                 disturbance=None, realism=None):
+        super().__init__(params, control_period=control_period, physics_dt=physics_dt,
+                         disturbance=disturbance, realism=realism)
+        self.model = dynamics_model(params, self.physics_dt)
+        self.data = mujoco.MjData(self.model)
+        self.axes = AxisMap.of(self.model)
+        self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
+        self._no_warnings = bytes(self._warnings.nbytes)
+        ml2 = params.m * params.l_cm ** 2     # the analytic inertias (see _accel_to_torque)
+        self._ml2, self._a1, self._jy = ml2, params.Jp + ml2, params.Jy
+        # The hot path works on plain ints and cached array views: fancy indexing with the AxisMap
+        # arrays and MjData's attribute lookups cost more than the 2-dof physics between them.
+        self._iq = (int(self.axes.qpos[0]), int(self.axes.qpos[1]))
+        self._iv = (int(self.axes.dof[0]), int(self.axes.dof[1]))
+        d = self.data
+        self._qpos, self._qvel, self._qacc, self._qfrc, self._ctrl = d.qpos, d.qvel, d.qacc, d.qfrc_applied, d.ctrl
+
+    # -- accessors by meaning (copies) --------------------------------------------------------
+    def pitch(self) -> float:
+        """True pitch angle theta, rad."""
+        return float(self.data.qpos[self.axes.qpos[0]])
+
+    def yaw(self) -> float:
+        """True yaw angle psi, rad."""
+        return float(self.data.qpos[self.axes.qpos[1]])
+
+    def pitch_rate(self) -> float:
+        """True pitch rate, rad/s."""
+        return float(self.data.qvel[self.axes.dof[0]])
+
+    def yaw_rate(self) -> float:
+        """True yaw rate, rad/s."""
+        return float(self.data.qvel[self.axes.dof[1]])
+
+    def generalized_torque(self) -> np.ndarray:
+        """Torques of the rotors on (pitch, yaw) at the current state and voltages, N m.
+
+        A forward pass first: after a step that did not compute the acceleration
+        (``report_accel`` false), MuJoCo's actuator forces are those of RK4's last stage.
+        """
+        mujoco.mj_forward(self.model, self.data)
+        return self.data.qfrc_actuator[self.axes.dof].copy()
+
+    # -- SimulatedPlant hooks -----------------------------------------------------------------
+    def _set_state(self, x0):
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.axes.qpos] = x0[:2]
+        d.qvel[self.axes.dof] = x0[2:]
+        mujoco.mj_forward(m, d)
+        self._check("resetting")
+
+    def _advance(self, volts, tau, n_steps):
+        self._ctrl[:] = volts  # actuator order is (pitch_rotor, yaw_rotor) = (V_p, V_y)
+        tp, ty = tau.tolist()
+        self._qfrc[self._iv[0]] = tp
+        self._qfrc[self._iv[1]] = ty
+        mujoco.mj_step(self.model, self.data, n_steps)
+        self._check("stepping")
+
+    def _state(self):
+        (ip, iy), (vp, vy) = self._iq, self._iv
+        q, v = self._qpos.tolist(), self._qvel.tolist()
+        x = (q[ip], q[iy], v[vp], v[vy])
+        if not all(map(math.isfinite, x)):
+            raise MujocoWarningError(f"MuJoCo state became non-finite at t = {self.data.time:.6g} s: {list(x)}")
+        return np.array(x)
+
+    def _accel_to_torque(self, acc):
+        # M(q) @ acc at the current state, with the analytic mass matrix (twin.core.equations.inertia, as
+        # the batch engine does): diag(Jp + m l^2, Jy + m l^2 cos^2 theta). MuJoCo's own qM agrees
+        # with it to 8e-16 relative (off-diagonal below 1e-18, models/README.md), and unlike qM it
+        # needs no forward pass: after mj_step with RK4, qM is from an intermediate stage, and a
+        # forward pass per step only for this would cost what skipping _accel saves.
+        a0, a1 = np.asarray(acc, dtype=float).tolist()
+        c = math.cos(self._qpos[self._iq[0]])
+        return np.array((self._a1 * a0, (self._jy + self._ml2 * c * c) * a1))
+
+    def _accel(self):
+        # The acceleration at the current state under the inputs still held in ctrl / qfrc_applied.
+        mujoco.mj_forward(self.model, self.data)
+        a = self._qacc.tolist()
+        return np.array((a[self._iv[0]], a[self._iv[1]]))
+
+    def _check(self, doing: str) -> None:
+        if self._warnings.tobytes() != self._no_warnings:  # any counter non-zero (cheaper than .any())
+            names = [name for name, w in mujoco.mjtWarning.__members__.items()
+                     if int(w) < len(self._warnings) and self._warnings[int(w)]]
+            raise MujocoWarningError(
+                f"MuJoCo warned ({', '.join(names)}) while {doing} at t = {self.data.time:.6g} s; "
+                f"the state is no longer the integral of the dynamics."
+            )

@@ -1,0 +1,204 @@
+"""The reproduction report: the paper's figures, error tables, margins and an honest discussion.
+
+Every number in the report is computed here from the runs that wrote it; the text around them only
+says what the numbers mean.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from twin.core import params as paramsets
+from twin.core.recording import Recording
+
+#: The paper's figure numbers per case: tracking, pitch gains, yaw gains, disturbance, voltages.
+PAPER_FIGURES = {
+    "case1": {"tracking": 2, "gains_pitch": 3, "gains_yaw": 4, "disturbance": 5, "voltage": 6},
+    "case2": {"tracking": 7, "gains_pitch": 8, "gains_yaw": 9, "disturbance": 10, "voltage": 11},
+    "case3": {"tracking": 13, "gains_pitch": 14, "gains_yaw": 15, "disturbance": 16, "voltage": 17},
+}
+CAPTIONS = {"tracking": "Trajectory tracking", "gains_pitch": "Control gains for pitch control",
+            "gains_yaw": "Control gains for yaw control", "disturbance": "Estimated disturbances",
+            "voltage": "Input voltages"}
+CONTROLLER_LABEL = {"learning": "learning", "pid": "PID", "lqr": "LQR"}
+
+
+def _fmt(x, nd=4) -> str:
+    return "n/a" if x is None else f"{x:.{nd}f}"
+
+
+def error_table(summaries: dict[str, dict[str, dict]]) -> str:
+    """Markdown table of RMS (second half) and maximum error per axis, per case and controller."""
+    lines = ["| case | controller | RMS pitch [deg] | RMS yaw [deg] | max pitch [deg] | max yaw [deg] | "
+             "max abs V_p [V] | max abs V_y [V] | saturated steps |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for case, by_ctrl in summaries.items():
+        for ctrl, s in by_ctrl.items():
+            lines.append(
+                f"| {case} | {CONTROLLER_LABEL.get(ctrl, ctrl)} | {_fmt(s['rms_error_deg']['pitch'])} | "
+                f"{_fmt(s['rms_error_deg']['yaw'])} | {_fmt(s['max_abs_error_deg']['pitch'], 3)} | "
+                f"{_fmt(s['max_abs_error_deg']['yaw'], 3)} | {_fmt(s['max_abs_voltage']['pitch'], 2)} | "
+                f"{_fmt(s['max_abs_voltage']['yaw'], 2)} | {100 * s['saturation_fraction']:.1f} % |")
+    return "\n".join(lines)
+
+
+def _best(by_ctrl: dict, axis: str) -> str:
+    return min(by_ctrl, key=lambda c: by_ctrl[c]["rms_error_deg"][axis] if by_ctrl[c]["rms_error_deg"][axis]
+               is not None else float("inf"))
+
+
+def _tail_mean_error_deg(rec: Recording, ch: str, seconds: float = 10.0) -> float:
+    t = rec.t
+    sel = t >= t[-1] - seconds
+    return float(np.degrees(np.mean(rec[ch][sel])))
+
+
+def write_report(out: Path, summaries: dict, recordings: dict, figures: dict, margins: dict,
+                 wall_time_s: float, scenario_text: dict) -> Path:
+    """Write ``out/report.md``.
+
+    Parameters
+    ----------
+    summaries : {case: {controller: summary}}
+    recordings : {case: {controller: Recording}}
+    figures : {case: {kind: Path}}
+    margins : {case: {'pitch': float, 'yaw': float}}
+    wall_time_s : float
+        Wall-clock time of the whole reproduction.
+    scenario_text : {case: description}
+    """
+    out = Path(out)
+    paper = paramsets.load("paper")
+    quanser = paramsets.load("quanser")
+    L = []
+    L.append("# Reproduction of Reyhanoglu, Jafari and Rehan (Electronics 2022, 11, 2075) on the aero-twin")
+    L.append("")
+    L.append(f"Written by `aero-twin reproduce`; all numbers below come from the runs that wrote this file "
+             f"({sum(len(v) for v in summaries.values())} runs, {wall_time_s:.1f} s wall-clock in all). "
+             "Plant: the MuJoCo twin (`models/aero.xml`), 1 kHz control, RK4 at 1 ms.")
+    L.append("")
+    for case, desc in scenario_text.items():
+        L.append(f"- **{case}**: {desc}")
+    L.append("")
+    L.append("## Tracking errors")
+    L.append("")
+    L.append("RMS over the second half of each run (30-60 s), maximum over the whole run, in degrees; "
+             "error = reference minus the true angle.")
+    L.append("")
+    L.append(error_table(summaries))
+    L.append("")
+    L.append("## Stability condition, Eq. (24)")
+    L.append("")
+    L.append("Left side of Eq. (24), k2des·α_d² + (k1 + k2·k2des − k1des)·α_d + k1·k2, from each case's initial "
+             "gains; the condition holds when it is positive.")
+    L.append("")
+    L.append("| case | pitch margin | yaw margin | holds |")
+    L.append("|---|---:|---:|---|")
+    for case, m in margins.items():
+        ok = "yes" if m["pitch"] > 0 and m["yaw"] > 0 else "**no**"
+        L.append(f"| {case} | {m['pitch']:.4g} | {m['yaw']:.4g} | {ok} |")
+    L.append("")
+    for case, m in margins.items():
+        bad = [ax for ax in ("pitch", "yaw") if m[ax] <= 0]
+        s = summaries.get(case, {}).get("learning")
+        if bad and s:
+            L.append(f"The paper states that its gains satisfy Eq. (24); in {case} they do not on "
+                     f"{' and '.join(bad)}. The condition is about the learning loop linearized at zero error, with "
+                     "the disturbance constant; the run above still tracks (RMS "
+                     f"{s['rms_error_deg']['pitch']:.4f} deg pitch, {s['rms_error_deg']['yaw']:.4f} deg yaw, "
+                     f"{100 * s['saturation_fraction']:.1f} % of steps saturated), so over {s['duration_s']:g} s the violation "
+                     "shows, if at all, as the slow drift of the gains discussed below, not as a divergence. "
+                     "`aero-twin check-stability` reports the roots.")
+            L.append("")
+    L.append("## Figures")
+    L.append("")
+    for case, figs in figures.items():
+        nums = PAPER_FIGURES.get(case, {})
+        for kind, path in figs.items():
+            num = nums.get(kind)
+            label = f"Figure {num}" if num else kind
+            L.append(f"### {label}. {CAPTIONS[kind]} ({case})")
+            L.append("")
+            L.append(f"![{label}: {CAPTIONS[kind]} ({case})]({Path(path).relative_to(out).as_posix()})")
+            L.append("")
+    L.append("## Where this reproduction differs from the paper, and why")
+    L.append("")
+    # The disturbance reading.
+    auth_p, auth_y = paper.authority
+    L.append(f"1. **The disturbance.** Section 4 imposes \"external torques equal to 0.5 N·m\" on both axes. At "
+             f"±{paper.v_max:g} V the rotors can make at most {auth_p:.4f} N·m on pitch and {auth_y:.4f} N·m on yaw "
+             f"(Table 1), so a 0.5 N·m torque cannot be opposed at all. The runs read it as the lumped disturbance "
+             f"d = 0.5 rad/s² of Eq. (7) ({0.5 * (paper.Jp + paper.m * paper.l_cm ** 2):.4f} N·m on pitch, "
+             f"{0.5 * (paper.Jy + paper.m * paper.l_cm ** 2):.4f} N·m on yaw at level pitch).")
+    for case in ("case1", "case2"):
+        s = summaries.get(case, {}).get("learning")
+        if s and s.get("final_disturbance_estimate"):
+            d = s["final_disturbance_estimate"]
+            L.append(f"   In {case} the learned estimate ends at d̂ = ({d['pitch']:.4f}, {d['yaw']:.4f}) rad/s² "
+                     "(pitch, yaw) against the imposed 0.5; the difference is what the model mismatch between the "
+                     "twin and Eqs. (1)-(2) adds (the yaw torques' cos θ projection, see models/README.md).")
+    L.append("2. **Parameter slips.** Table 1's D_p and D_y lost their leading \"0.\" in extraction and are read as "
+             f"{paper.Dp} and {paper.Dy} N·m·s/rad (Quanser: {quanser.Dp}, {quanser.Dy}); the centrifugal term of a₂ "
+             "uses m·l_cm² (the printed m·l_cm has the wrong units). Table 1 disagrees with Quanser's file on "
+             f"J_y ({paper.Jy} vs {quanser.Jy} kg·m²) and K_py ({paper.Kpy} vs {quanser.Kpy} N·m/V); Cases I and II "
+             "use Table 1 as printed.")
+    s3 = summaries.get("case3", {})
+    if s3:
+        L.append("3. **Case III is an experiment in the paper.** Here it runs on the twin with Quanser's published "
+                 "parameters standing in for the hardware (with the pitch stiffness K_sp = "
+                 f"{quanser.Ksp} N·m/rad the paper's model lacks), the controllers believing Table 1, and the "
+                 "original AERO's encoders (2048/4096 counts per revolution) with rates differentiated and filtered. "
+                 "The paper's hardware traces cannot be matched point by point; the comparison is qualitative.")
+    # What the runs show.
+    L.append("4. **What the runs show.**")
+    for case, by_ctrl in summaries.items():
+        bp, by = _best(by_ctrl, "pitch"), _best(by_ctrl, "yaw")
+        parts = [f"lowest RMS pitch error: {CONTROLLER_LABEL.get(bp, bp)} "
+                 f"({by_ctrl[bp]['rms_error_deg']['pitch']:.4f} deg)",
+                 f"lowest RMS yaw error: {CONTROLLER_LABEL.get(by, by)} "
+                 f"({by_ctrl[by]['rms_error_deg']['yaw']:.4f} deg)"]
+        sat = {c: s["saturation_fraction"] for c, s in by_ctrl.items() if s["saturation_fraction"] > 0}
+        if sat:
+            parts.append("saturated: " + ", ".join(f"{CONTROLLER_LABEL.get(c, c)} {100 * f:.1f} % of steps"
+                                                   for c, f in sat.items()))
+        L.append(f"   - {case}: " + "; ".join(parts) + ".")
+        rec = recordings.get(case, {}).get("lqr")
+        if rec is not None and case == "case2":
+            L.append(f"     LQR's mean pitch error over the last 10 s is {_tail_mean_error_deg(rec, 'err_theta'):.3f} "
+                     f"deg and yaw {_tail_mean_error_deg(rec, 'err_psi'):.3f} deg: Quanser's LQR has no integral "
+                     "action, so gravity and the disturbance leave a steady offset.")
+        lrec = recordings.get(case, {}).get("learning")
+        if lrec is not None and lrec.meta.get("realism", {}).get("rate_from_encoder"):
+            c = lrec.prefixed("ctrl.")
+            span = float(lrec.t[-1] - lrec.t[0]) or 1.0
+            drift = {k: (float(c[k][-1]), float(c[k][-1] - c[k][0]) / span) for k in ("k_p2", "k_y2")}
+            lcfg = lrec.meta.get("controller_config", {}).get("learning", {})
+            L.append(f"     With encoder counts and differentiated rates the learned damping gains drift: k_p2 ends at "
+                     f"{drift['k_p2'][0]:.2f} ({drift['k_p2'][1]:+.3f} per second), k_y2 at {drift['k_y2'][0]:.2f} "
+                     f"({drift['k_y2'][1]:+.3f} per second). Eq. (15) integrates c·e2, and the quantization noise in "
+                     "c and e2 is correlated (c contains k2des·e2), so its mean is positive even at zero tracking "
+                     "error; the law as printed has no leakage to stop it. This run used rates filtered at "
+                     f"{lrec.meta['realism']['rate_filter_hz']:g} Hz, the acceleration error at "
+                     f"{lcfg.get('accel_filter_hz', 'n/a')} Hz and filter_errors = "
+                     f"{str(lcfg.get('filter_errors', False)).lower()} (the errors in the cost filtered like the "
+                     "acceleration error); with the law's unfiltered errors and 50 Hz filters k2 winds up until the "
+                     "rotors saturate most of the time (docs/controllers.md). Projection bounds (learning.bounds) "
+                     "stop any drift.")
+    tol = 1e-3  # deg: differences below this are ties at this resolution
+    ties = []
+    for case, by_ctrl in summaries.items():
+        best = by_ctrl[_best(by_ctrl, "pitch")]["rms_error_deg"]["pitch"]
+        mine = by_ctrl.get("learning", {}).get("rms_error_deg", {}).get("pitch")
+        if mine is None or mine > best + tol:
+            ties.append(case)
+    L.append(f"   The paper's claim that the learning controller tracks pitch best (within {tol:g} deg RMS) "
+             + ("holds in every case here." if not ties else f"does not hold in {', '.join(ties)} (see the table)."))
+    L.append("5. **The acceleration error.** The paper does not say how it obtains ë (the cost c needs it). The "
+             "learning controller here differentiates the measured rate error through a low-pass filter, as it "
+             "would have to on hardware; the simulator's true acceleration is an option, not the default.")
+    L.append("")
+    path = out / "report.md"
+    path.write_text("\n".join(L) + "\n")
+    return path

@@ -1,0 +1,157 @@
+"""Compiling and loading the closed-loop kernel (``closed_loop.c``) against the installed MuJoCo.
+
+The kernel is built on first use with the machine's C compiler (``$CC``, else ``cc`` or ``gcc``),
+against the headers and the ``libmujoco`` shared library that ship in the ``mujoco`` wheel, so it
+calls the very MuJoCo the Python bindings use (the dynamic loader finds the library already
+loaded by its soname). ``scripts/setup`` builds it once (``python -m twin.sim.kernel build``); a
+missing compiler makes the loop fall back to Python, never fail.
+
+The library is cached under ``twin/sim/kernel/_build/`` (or ``$AERO_TWIN_KERNEL_CACHE``, or
+``~/.cache/aero-twin`` when the package directory is read-only), named by a hash of the source,
+the flags, the compiler and the MuJoCo version, so a change of any of them rebuilds it. It is
+written to a temporary name and renamed into place, so processes building at once (a sweep's
+workers) never load a half-written file.
+
+Flags: ``-O2`` without ``-ffast-math`` and with ``-ffp-contract=off``: the kernel must round as the
+Python reference does, and a fused multiply-add or a reassociation would change the last bits.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SOURCE = HERE / "closed_loop.c"
+CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror")
+#: The ABI the Python side was written for (``AERO_KERNEL_ABI`` in the source).
+ABI = 2
+
+
+class KernelUnavailable(RuntimeError):
+    """The kernel cannot be built or loaded here; the message says why in one sentence."""
+
+
+def _mujoco_paths() -> tuple[Path, Path, str]:
+    """(include dir, library dir, library file name) of the installed mujoco wheel."""
+    import mujoco
+    pkg = Path(mujoco.__file__).resolve().parent
+    include = pkg / "include"
+    libs = sorted(pkg.glob("libmujoco.so*"))
+    if not (include / "mujoco" / "mujoco.h").is_file() or not libs:
+        raise KernelUnavailable(f"the mujoco package at {pkg} ships no C headers or libmujoco to build the kernel against.")
+    return include, pkg, libs[-1].name
+
+
+def compiler() -> str | None:
+    """The C compiler to use: ``$CC`` (if it is on the PATH or a path to a program), else the first of
+    cc, gcc on the PATH; None if there is none."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def _cache_dirs() -> list[Path]:
+    env = os.environ.get("AERO_TWIN_KERNEL_CACHE")
+    if env:
+        return [Path(env)]
+    return [HERE / "_build", Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "aero-twin"]
+
+
+def library_path() -> Path:
+    """Where the library for this source, compiler and MuJoCo is (or would be) cached."""
+    import mujoco
+    cc = compiler() or "none"
+    h = hashlib.sha256()
+    for part in (SOURCE.read_bytes(), " ".join(CFLAGS).encode(), cc.encode(), mujoco.__version__.encode()):
+        h.update(part)
+        h.update(b"\0")
+    name = f"closed_loop-{h.hexdigest()[:16]}.so"
+    dirs = _cache_dirs()
+    for d in dirs:
+        if (d / name).is_file():
+            return d / name
+    for d in dirs:
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(d, os.W_OK):
+            return d / name
+    return dirs[0] / name
+
+
+def build(force: bool = False) -> Path:
+    """Compile the kernel if it is not cached yet; return the library's path.
+
+    Raises
+    ------
+    KernelUnavailable
+        No compiler, no MuJoCo headers, an unwritable cache, or a compiler error (its first line).
+    """
+    out = library_path()
+    if out.is_file() and not force:
+        return out
+    cc = compiler()
+    if cc is None:
+        raise KernelUnavailable("no C compiler (cc or gcc, or $CC) is on the PATH to build the compiled loop.")
+    include, libdir, libname = _mujoco_paths()
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".closed_loop-", suffix=".so", dir=out.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise KernelUnavailable(f"cannot write the compiled loop to {out.parent}: {exc.strerror or exc}.") from exc
+    cmd = [cc, *CFLAGS, f"-I{include}", str(SOURCE), "-o", tmp, f"-L{libdir}", f"-l:{libname}",
+           f"-Wl,-rpath,{libdir}", "-lm"]
+    try:
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+        except OSError as exc:
+            raise KernelUnavailable(f"cannot run the C compiler {cc}: {exc.strerror or exc}.") from exc
+        if proc.returncode != 0:
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+            raise KernelUnavailable(f"the C compiler failed on {SOURCE.name}: {first}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+_LIB = None
+
+
+def load() -> ctypes.CDLL:
+    """The loaded kernel library (built first if needed), with its function signatures set.
+
+    Raises
+    ------
+    KernelUnavailable
+        As :func:`build`, or when the library's ABI is not the one this module expects.
+    """
+    global _LIB
+    if _LIB is not None:
+        return _LIB
+    import mujoco  # noqa: F401  (libmujoco loaded by the bindings first: the kernel then shares it)
+    path = build()
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise KernelUnavailable(f"cannot load the compiled loop {path}: {exc}.") from exc
+    lib.aero_kernel_abi.restype = ctypes.c_int
+    if lib.aero_kernel_abi() != ABI:
+        raise KernelUnavailable(f"the compiled loop {path} has ABI {lib.aero_kernel_abi()}, expected {ABI}.")
+    lib.aero_sizeof_config.restype = ctypes.c_int
+    lib.aero_sizeof_state.restype = ctypes.c_int
+    lib.aero_run.restype = ctypes.c_int64
+    lib.aero_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int32,
+                             ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]
+    _LIB = lib
+    return lib

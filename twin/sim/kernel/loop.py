@@ -1,0 +1,337 @@
+"""The compiled closed loop behind :func:`twin.sim.loop.run_loop`: which runs it can take, and running them.
+
+:func:`twin.sim.loop.run_loop` is the project's one closed loop; on a simulated plant with a shipped
+controller and a scenario reference, nearly all of its time was Python around a 6-us MuJoCo step
+(docs/performance.md). This module lets the same loop run its steps in C (``closed_loop.c``), in
+blocks, while everything else stays where it was: the plant and controller objects are built,
+reset and left in their final state by their own Python code, the recorders receive the same rows
+(a block at a time, :meth:`twin.core.recording.Recorder.record_block` where they have it), the progress
+callback and Ctrl-C work between blocks, and the summary is computed from the same recording.
+
+The compiled loop takes a run when every part is one it reproduces exactly (:func:`why_not`):
+
+* plant: :class:`twin.plants.mujoco_plant.MujocoPlant` or :class:`twin.plants.analytic.AnalyticPlant` (any
+  disturbance, rotor lag, encoder counts, differentiated rates, noise: the noise is drawn from the
+  plant's own generator, two values per step, as :class:`twin.plants.sensors.SensorModel` draws it);
+* controller: :class:`controllers.learning.LearningController`,
+  :class:`controllers.pid.PidController`, :class:`controllers.lqr.LqrController`, alone or with a
+  known excitation added (:class:`twin.sim.excitation.ExcitedController`, the ``sysid`` scenario), and
+  the open-loop excitation (:class:`twin.sim.excitation.OpenLoopController`, ``validate``'s profiles);
+  the excitation's own ``at(t)`` is evaluated in Python for each step of a block and handed in;
+* reference: :class:`twin.core.reference.Reference` of two :class:`~twin.core.reference.AxisSignal`.
+
+Anything else (a remote plant, a batch plant, another controller) runs in Python, unchanged.
+The two paths give the same rows bit for bit on this machine (``tests/test_kernel.py`` holds them
+to 1e-12 so that another compiler's libm may differ in a last bit and still pass).
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from twin.sim.kernel.build import KernelUnavailable, load
+
+ENGINES = ("auto", "compiled", "python")
+
+_d2 = ctypes.c_double * 2
+_i2 = ctypes.c_int32 * 2
+
+
+class _Model(ctypes.Structure):
+    _fields_ = [(k, ctypes.c_double) for k in
+                ("m", "g", "l_cm", "ml2", "Jp", "Jy", "Ksp", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy")]
+
+
+class _Config(ctypes.Structure):
+    """``Config`` of closed_loop.c, field for field."""
+
+    _fields_ = [
+        ("plant", ctypes.c_int32), ("controller", ctypes.c_int32),
+        ("mj_model", ctypes.c_void_p), ("mj_data", ctypes.c_void_p),
+        ("iq", _i2), ("iv", _i2), ("n_substeps", ctypes.c_int32), ("report_accel", ctypes.c_int32),
+        ("control_period", ctypes.c_double), ("physics_dt", ctypes.c_double), ("v_max", ctypes.c_double),
+        ("plant_model", _Model),
+        ("dist_kind", ctypes.c_int32), ("dist", _d2), ("dist_start", ctypes.c_double),
+        ("lag", ctypes.c_int32), ("lag_beta", ctypes.c_double),
+        ("quantize", ctypes.c_int32), ("resolution", _d2),
+        ("rate_from_encoder", ctypes.c_int32), ("rate_alpha", ctypes.c_double),
+        ("noise", ctypes.c_int32),
+        ("ref_kind", _i2), ("ref_amp", _d2), ("ref_omega", _d2), ("ref_phase", _d2), ("ref_offset", _d2),
+        ("belief", _Model), ("K_inv", ctypes.c_double * 4),
+        ("k1_des", _d2), ("k2_des", _d2), ("alpha_1", _d2), ("alpha_2", _d2), ("alpha_d", _d2),
+        ("law_dt", ctypes.c_double), ("beta", ctypes.c_double),
+        ("true_accel", ctypes.c_int32), ("filter_errors", ctypes.c_int32), ("bounded", ctypes.c_int32),
+        ("k1_lo", _d2), ("k1_hi", _d2), ("k2_lo", _d2), ("k2_hi", _d2), ("d_max", _d2),
+        ("kp", _d2), ("ki", _d2), ("kd", _d2), ("aw", _d2), ("K", ctypes.c_double * 4),
+        ("pid_v_max", ctypes.c_double), ("pid_dt", ctypes.c_double),
+        ("K_lqr", ctypes.c_double * 8), ("reference_rate", ctypes.c_int32),
+        ("excited", ctypes.c_int32), ("exc_col", ctypes.c_int32),
+    ]
+
+
+class _State(ctypes.Structure):
+    """``State`` of closed_loop.c, field for field."""
+
+    _fields_ = [
+        ("k", ctypes.c_int64), ("x", ctypes.c_double * 4), ("angles", _d2), ("rates", _d2), ("accel", _d2),
+        ("volts", _d2), ("tau", _d2), ("lag_v", _d2), ("prev_angles", _d2), ("rate_f", _d2),
+        ("k1", _d2), ("k2", _d2), ("d_hat", _d2), ("e2_prev", _d2), ("e2dot", _d2), ("e1f", _d2), ("e2f", _d2),
+        ("u", _d2), ("c", _d2), ("primed", ctypes.c_int32),
+        ("integ", _d2), ("integ_used", _d2),
+        ("bad", ctypes.c_double * 4), ("warnings", ctypes.c_int32), ("fail_time", ctypes.c_double),
+    ]
+
+
+_CONTROLLERS = {"learning": 0, "pid": 1, "lqr": 2}
+#: Columns of the row before the controller's internals: ``len(twin.sim.loop.BASE_CHANNELS)``, the
+#: layout ``aero_run`` writes (``tests/test_kernel.py`` holds the two equal).
+ROW_BASE = 23
+_V_CMD = slice(17, 19)     # v_cmd_p, v_cmd_y in the row
+_REF_KINDS = {"constant": 0, "sin": 1, "cos": 2}
+_ERR_VOLTS, _ERR_WARNING, _ERR_STATE = 1, 2, 3
+
+
+def _kind(obj, classes: dict[tuple[str, str], int]) -> int | None:
+    """The code of ``type(obj)`` among ``classes`` ((module, class name) -> code), else None.
+
+    Looked up in the modules already imported, never importing one: a run whose plant is not the
+    MuJoCo twin must not pay for importing mujoco here (``fly`` arms a vehicle before its loop
+    starts, and a second's import would trip the vehicle's command watchdog).
+    """
+    import sys
+    for (module, name), code in classes.items():
+        mod = sys.modules.get(module)
+        if mod is not None and type(obj) is getattr(mod, name, None):
+            return code
+    return None
+
+
+_PLANTS = {("twin.plants.analytic", "AnalyticPlant"): 0, ("twin.plants.mujoco_plant", "MujocoPlant"): 1}
+_CONTROLLER_CLASSES = {("controllers.learning", "LearningController"): 0, ("controllers.pid", "PidController"): 1,
+                       ("controllers.lqr", "LqrController"): 2, ("twin.sim.excitation", "OpenLoopController"): 3}
+_EXCITED = {("twin.sim.excitation", "ExcitedController"): 1}
+
+
+def _unwrap(controller):
+    """(the controller whose law runs, the excitation signal or None)."""
+    if _kind(controller, _EXCITED) is not None:
+        return controller.base, controller.signal
+    if _kind(controller, _CONTROLLER_CLASSES) == 3:
+        return controller, controller.signal
+    return controller, None
+
+
+def why_not(plant, controller, reference) -> str | None:
+    """Why the compiled loop cannot run this closed loop (one sentence), or None if it can."""
+    from twin.core.reference import AxisSignal, Reference
+    if _kind(plant, _PLANTS) is None:
+        return f"the plant is {type(plant).__name__}, not the MuJoCo twin or the analytic model"
+    base, _ = _unwrap(controller)
+    if _kind(base, _CONTROLLER_CLASSES) is None:
+        return (f"the controller is {type(base).__name__}, not the shipped learning, PID or LQR controller "
+                f"(or one of them with a known excitation)")
+    if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
+        return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
+    if _kind(plant, _PLANTS) == 1 and plant.model.nu != 2:
+        return f"the MuJoCo model has {plant.model.nu} actuators, not the AERO's two rotors"
+    return None
+
+
+def _model(p) -> _Model:
+    ml2 = p.m * p.l_cm**2          # as twin.core.equations.scalar_inertia_bias computes it
+    return _Model(p.m, p.g, p.l_cm, ml2, p.Jp, p.Jy, p.Ksp, p.Dp, p.Dy, p.Kpp, p.Kpy, p.Kyp, p.Kyy)
+
+
+def _pair(a) -> _d2:
+    v = np.broadcast_to(np.asarray(a, dtype=float), (2,)).tolist()
+    return _d2(*v)
+
+
+class CompiledLoop:
+    """One run's compiled loop, between a reset plant and controller and their final state.
+
+    Parameters
+    ----------
+    plant, controller, reference
+        Accepted by :func:`why_not`; ``plant.reset`` and ``controller.reset`` have been called and
+        ``measurement`` is what the reset returned.
+    measurement : twin.plants.base.Measurement
+    n_columns : int
+        Columns of a row (``len(twin.sim.loop.channels(controller))``).
+
+    Raises
+    ------
+    KernelUnavailable
+        When the library cannot be built or loaded.
+    """
+
+    def __init__(self, plant, controller, reference, measurement, n_columns: int):
+        self._lib = load()
+        if self._lib.aero_sizeof_config() != ctypes.sizeof(_Config) or \
+                self._lib.aero_sizeof_state() != ctypes.sizeof(_State):
+            raise KernelUnavailable("the compiled loop's structures do not match twin/sim/kernel/loop.py; rebuild it.")
+        self.plant, self.controller = plant, controller
+        self._law, self._signal = _unwrap(controller)   # the shipped controller itself, its excitation
+        self.n_columns = int(n_columns)
+        self._cfg = self._config(plant, reference)
+        self._state = self._initial_state(plant, measurement)
+        self._status = ctypes.c_int32(0)
+        self._rng = plant._sensors._rng if self._cfg.noise else None
+        self._noise_std = plant.realism.noise_std_rad
+        self._dt = plant.control_period
+
+    # -- building the structures -------------------------------------------------------------
+    def _config(self, plant, reference) -> _Config:
+        c = _Config()
+        kind = _kind(plant, _PLANTS)
+        c.plant = kind
+        controller = self._law
+        c.controller = _kind(controller, _CONTROLLER_CLASSES)
+        if self._signal is not None:
+            c.excited = 1
+            c.exc_col = ROW_BASE + (len(controller.internals()) if c.controller != 3 else 0)
+        if kind == 1:
+            c.mj_model, c.mj_data = plant.model._address, plant.data._address
+            c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
+        c.n_substeps = plant.n_substeps
+        c.report_accel = int(bool(plant.report_accel))
+        c.control_period, c.physics_dt, c.v_max = plant.control_period, plant.physics_dt, plant.v_max
+        c.plant_model = _model(plant.params)
+        d = plant.disturbance
+        c.dist_kind = 0 if not d.active else (1 if d.kind == "torque" else 2)
+        c.dist, c.dist_start = _d2(d.pitch, d.yaw), d.start_s
+        lag = plant._lag
+        c.lag, c.lag_beta = int(plant.realism.rotor_tau_s > 0.0), lag._beta
+        sens = plant._sensors
+        c.quantize = int(sens._resolution is not None)
+        if c.quantize:
+            c.resolution = _pair(sens._resolution)
+        c.rate_from_encoder, c.rate_alpha = int(bool(plant.realism.rate_from_encoder)), sens._alpha
+        c.noise = int(plant.realism.noise_std_rad > 0.0)
+        for i, sig in enumerate((reference.pitch, reference.yaw)):
+            c.ref_kind[i] = _REF_KINDS[sig.kind]
+            c.ref_amp[i], c.ref_omega[i], c.ref_phase[i], c.ref_offset[i] = sig.amplitude, sig.omega, sig.phase, sig.offset
+        if c.controller == _CONTROLLERS["learning"]:
+            law = controller._law
+            c.belief = _model(controller.belief)
+            c.K_inv = (ctypes.c_double * 4)(*np.asarray(controller._K_inv, dtype=float).ravel().tolist())
+            for f in ("k1_des", "k2_des", "alpha_1", "alpha_2", "alpha_d"):
+                setattr(c, f, _pair(getattr(law, f)))
+            c.law_dt, c.beta = law.dt, law.beta
+            c.true_accel, c.filter_errors = int(law.true_accel), int(law.filter_errors)
+            c.bounded = int(law.d_max is not None)
+            if c.bounded:
+                c.k1_lo, c.k1_hi = _pair(law.k1_box[0]), _pair(law.k1_box[1])
+                c.k2_lo, c.k2_hi = _pair(law.k2_box[0]), _pair(law.k2_box[1])
+                c.d_max = _pair(law.d_max)
+            if law.true_accel and not plant.report_accel:
+                raise RuntimeError("the learning law reads the true acceleration but the plant does not report it")
+        elif c.controller == _CONTROLLERS["pid"]:
+            g = controller.gains
+            c.kp, c.ki, c.kd, c.aw = _pair(g.kp), _pair(g.ki), _pair(g.kd), _pair(controller._aw)
+            c.K_inv = (ctypes.c_double * 4)(*np.asarray(controller._K_inv, dtype=float).ravel().tolist())
+            c.K = (ctypes.c_double * 4)(*np.asarray(controller._K, dtype=float).ravel().tolist())
+            c.pid_v_max, c.pid_dt = controller._v_max, controller.control_period
+        elif c.controller == _CONTROLLERS["lqr"]:
+            c.K_lqr = (ctypes.c_double * 8)(*np.asarray(controller.design.K, dtype=float).ravel().tolist())
+            c.reference_rate = int(bool(controller.config.reference_rate))
+        return c
+
+    def _initial_state(self, plant, m) -> _State:
+        controller = self._law
+        s = _State()
+        s.k = plant._step_index
+        s.x = (ctypes.c_double * 4)(*np.asarray(m.state, dtype=float).tolist())
+        s.angles, s.rates = _pair(m.angles), _pair(m.rates)
+        if m.accel is not None:
+            s.accel = _pair(m.accel)
+        s.volts, s.tau, s.lag_v = _pair(plant._volts), _pair(plant._tau), _pair(plant._lag.v)
+        sens = plant._sensors
+        s.prev_angles, s.rate_f = _pair(sens._prev_angles), _pair(sens._rate)
+        if self._cfg.controller == 0:
+            st = controller._state
+            for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
+                setattr(s, f, _pair(getattr(st, f)))
+            s.primed = int(st.primed)
+        elif self._cfg.controller == 1:
+            s.integ, s.integ_used = _pair(controller._integ), _pair(controller._integ_used)
+        return s
+
+    # -- running ------------------------------------------------------------------------------
+    def run(self, rows: np.ndarray) -> int:
+        """Fill ``rows`` (shape (k, n_columns), C-contiguous float64) with the next k steps.
+
+        Returns the number of rows written. A step that fails (non-finite voltages, a MuJoCo
+        warning, a non-finite state) ends the block there; the plant and controller are synced and
+        the error the Python plant would raise is raised, after the caller has recorded the rows
+        written (see :meth:`failure`).
+        """
+        k = rows.shape[0]
+        assert rows.flags.c_contiguous and rows.dtype == np.float64 and rows.shape[1] == self.n_columns
+        noise = exc = None
+        if self._rng is not None:
+            noise = np.ascontiguousarray(self._rng.normal(0.0, self._noise_std, size=(k, 2)))
+        if self._signal is not None:   # the signal's own at(t), step by step: the Python loop's values
+            k0, dt, at = int(self._state.k), self._dt, self._signal.at
+            exc = np.array([np.asarray(at((k0 + j) * dt), dtype=float) for j in range(k)]).reshape(k, 2)
+        done = self._lib.aero_run(ctypes.byref(self._cfg), ctypes.byref(self._state), k, rows.ctypes.data,
+                                  self.n_columns, None if noise is None else noise.ctypes.data,
+                                  None if exc is None else exc.ctypes.data, ctypes.byref(self._status))
+        return int(done)
+
+    def failure(self) -> BaseException | None:
+        """The exception of the step that ended the last block early, or None."""
+        code = self._status.value
+        s = self._state
+        if code == _ERR_VOLTS:
+            return ValueError(f"plant received non-finite voltages {[s.bad[0], s.bad[1]]}")
+        if code in (_ERR_WARNING, _ERR_STATE):
+            import mujoco
+            from twin.plants.mujoco_plant import MujocoWarningError
+            if code == _ERR_STATE:
+                return MujocoWarningError(f"MuJoCo state became non-finite at t = {s.fail_time:.6g} s: {list(s.bad)}")
+            names = [name for name, w in mujoco.mjtWarning.__members__.items()
+                     if int(w) < 31 and s.warnings & (1 << int(w))]
+            return MujocoWarningError(
+                f"MuJoCo warned ({', '.join(names)}) while stepping at t = {s.fail_time:.6g} s; "
+                f"the state is no longer the integral of the dynamics.")
+        return None
+
+    def sync(self, last_row: np.ndarray | None) -> None:
+        """Leave the plant and the controller as the Python loop would have (state, filters, gains).
+
+        ``last_row`` is the last row recorded (None if none was): the controller's report of its
+        last sample (``internals()``) is rebuilt from it.
+        """
+        s, plant, ctrl = self._state, self.plant, self._law
+        arr = np.array
+        if self._signal is not None and last_row is not None:   # ExcitedController / OpenLoopController._last
+            self.controller._last = arr(last_row[self._cfg.exc_col: self._cfg.exc_col + 2])
+        plant._step_index = int(s.k)
+        plant._volts, plant._tau = arr(s.volts[:]), arr(s.tau[:])
+        plant._lag.v = arr(s.lag_v[:])
+        plant._sensors._prev_angles, plant._sensors._rate = arr(s.prev_angles[:]), arr(s.rate_f[:])
+        if self._cfg.plant == 0:
+            plant._x = arr(s.x[:])
+        if self._cfg.controller == 0:
+            from controllers.learning import StepResult
+            st = ctrl._state
+            for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
+                setattr(st, f, arr(getattr(s, f)[:]))
+            st.primed = bool(s.primed)
+            if last_row is not None:
+                i = last_row[ROW_BASE:].tolist()
+                ctrl._last = StepResult(arr(last_row[_V_CMD]), arr(s.u[:]), arr((i[0], i[2])), arr((i[1], i[3])),
+                                        arr((i[4], i[5])), arr((i[6], i[7])), arr((i[8], i[9])))
+        elif self._cfg.controller == 1:
+            ctrl._integ = arr(s.integ[:])
+            if last_row is not None:
+                ctrl._integ_used = arr(s.integ_used[:])
+
+
+def block_steps(n: int) -> int:
+    """Steps per compiled block for a run of ``n``: about 1 % of the run (the progress callback's
+    rhythm), at least 256 and at most 4096 (4096 rows of 33 doubles: 1 MB, a few ms of wall time)."""
+    return max(256, min(4096, n // 100))

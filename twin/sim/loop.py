@@ -1,0 +1,244 @@
+"""The closed loop: plant, controller, reference and recorders, one control period at a time.
+
+This is the only place that knows all four seams. ``run``, ``compare``, ``reproduce``, ``fly`` (a
+remote plant), the vehicle's onboard mode and the batch engine are all this loop with different
+parts plugged in. Data flows one way each step::
+
+    plant -> measurement -> controller -> volts -> plant      (recorders listening)
+
+Row ``k`` of a recording is the sample at ``t_k = k * control_period``: the state there, the
+reference there, the voltages the controller chose there (held over ``[t_k, t_k+1)``), the
+disturbance over that interval, and the controller's internals after its update.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from twin.core.errors import UserError
+from twin.core.recording import MemoryRecorder, Recording, record_block
+from twin.core.summary import summarize
+
+#: Channels every run records, in row order, before the controller's internals (``ctrl.*``).
+BASE_CHANNELS = (
+    "t",
+    "theta", "psi", "theta_dot", "psi_dot",                      # true state (NaN where unknown)
+    "meas_theta", "meas_psi", "meas_theta_dot", "meas_psi_dot",  # what the controller saw
+    "ref_theta", "ref_psi", "ref_theta_dot", "ref_psi_dot", "ref_theta_ddot", "ref_psi_ddot",
+    "err_theta", "err_psi",                                      # reference minus true (or measured) angle
+    "v_cmd_p", "v_cmd_y",                                        # controller output, V
+    "v_p", "v_y",                                                # applied: clamped (and lagged), V
+    "dist_p", "dist_y",                                          # generalized disturbance torque, N m
+)
+
+
+def channels(controller) -> list[str]:
+    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``."""
+    return list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()]
+
+
+@dataclass
+class LoopResult:
+    """What :func:`run_loop` returns.
+
+    Attributes
+    ----------
+    recording : Recording
+        Every step, from the in-memory recorder.
+    wall_time_s : float
+        Wall-clock seconds the loop took (monotonic clock).
+    completed : bool
+        False if the loop stopped early (interrupted or failed); the recording holds what ran.
+    summary : dict
+        :func:`twin.core.summary.summarize` of the recording, also handed to every recorder's ``end``.
+    """
+
+    recording: Recording
+    wall_time_s: float
+    completed: bool
+    summary: dict | None = None
+
+
+def run_loop(plant, controller, reference, duration: float, *, initial_state=None,
+             recorders: Sequence = (), meta: dict | None = None,
+             progress: Callable[[float], None] | None = None, engine: str = "auto") -> LoopResult:
+    """Run ``controller`` on ``plant`` following ``reference`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    plant : twin.plants.base.Plant
+        If it has ``report_accel`` (a simulated plant) and the controller says whether it reads
+        ``Measurement.accel`` (``needs_accel``), the plant is told: it computes the true
+        acceleration only for a controller that reads it.
+    controller : controllers.base.Controller
+    reference : object with ``at(t) -> (r, r_dot, r_ddot)``
+    duration : float
+        Seconds of plant time; rounded to whole control periods.
+    initial_state : array_like, optional
+        (theta, psi, theta_dot, psi_dot), rad and rad/s; zeros by default.
+    recorders : sequence of Recorder
+        Extra recorders (an MCAP file, a live link); an in-memory one is always added.
+    meta : dict, optional
+        Run metadata handed to every recorder.
+    progress : callable, optional
+        Called with the fraction done, about a hundred times a run.
+    engine : {'auto', 'compiled', 'python'}
+        Who runs the steps. ``python``: this function, one step at a time. ``compiled``: the
+        compiled loop (:mod:`twin.sim.kernel`), which reproduces the Python steps bit for bit for the
+        simulated plants, shipped controllers and scenario references (:func:`twin.sim.kernel.why_not`)
+        and is refused with a :class:`~twin.core.errors.UserError` saying why for anything else.
+        ``auto`` (default): compiled where it can, else Python. The recording's metadata says
+        which ran (``loop_engine``).
+
+    Returns
+    -------
+    LoopResult
+        Even when interrupted (KeyboardInterrupt is re-raised after the recorders are closed and
+        the plant has been told to stop).
+    """
+    dt = plant.control_period
+    n = int(round(duration / dt))
+    if n < 1 or not math.isfinite(duration):
+        raise ValueError(f"duration {duration} s is shorter than one control period ({dt} s)")
+    memory = MemoryRecorder(expected_steps=n)
+    all_rec = [memory, *recorders]
+    meta = dict(meta or {})
+    meta.setdefault("control_rate_hz", 1.0 / dt)
+    meta.setdefault("duration_s", n * dt)
+    needs_accel = getattr(controller, "needs_accel", None)
+    if needs_accel is not None and hasattr(plant, "report_accel"):
+        plant.report_accel = bool(needs_accel)   # the twin's true acceleration costs a forward pass a step
+    reason = _why_not_compiled(engine, plant, controller, reference)
+    controller.reset()
+    m = plant.reset(initial_state)
+    names = channels(controller)
+    compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
+    meta["loop_engine"] = "compiled" if compiled is not None else "python"
+    if compiled is not None:
+        # A recorder that writes in the loop's thread (the MCAP log of a simulated run) does so to
+        # spare the Python loop a GIL convoy with its writer thread. The compiled loop holds no GIL
+        # during a block, so there the writer thread encodes and compresses on another core while
+        # the loop runs: +4-6 % of a 30-s Case I run instead of +24-39 % (docs/logs.md).
+        for r in recorders:
+            if getattr(r, "writes_in_loop", None) is True:
+                r.writes_in_loop = False
+    for r in all_rec:
+        r.begin(names, meta)
+    completed = False
+    start = time.perf_counter()
+    try:
+        if compiled is not None:
+            _run_compiled(compiled, n, all_rec, progress)
+        else:
+            _run_python(plant, controller, reference, m, n, len(names), all_rec, progress)
+        completed = True
+    finally:
+        wall = time.perf_counter() - start
+        recording = memory.recording
+        recording.meta["wall_time_s"] = wall
+        recording.meta["completed"] = completed
+        summary = summarize(recording, wall) if completed else None
+        for r in all_rec:
+            r.end(summary)
+    if progress is not None:
+        progress(1.0)
+    return LoopResult(recording, wall, completed, summary)
+
+
+def _why_not_compiled(engine: str, plant, controller, reference) -> str | None:
+    """Before the plant is reset: why the Python loop runs (``engine`` as in :func:`run_loop`), or None.
+
+    Cheap and import-free for a plant the compiled loop does not know (a remote vehicle is armed by
+    its reset and must get its first command within the watchdog's 50 ms).
+    """
+    from twin.sim.kernel.loop import ENGINES, why_not
+    if engine not in ENGINES:
+        raise UserError(f"loop engine must be one of {', '.join(ENGINES)}, got {engine!r}.")
+    if engine == "python":
+        return "the Python loop was asked for"
+    reason = why_not(plant, controller, reference)
+    if reason is not None and engine == "compiled":
+        raise UserError(f"the compiled loop cannot run this: {reason}; use the Python loop (engine 'python').")
+    return reason
+
+
+def _compiled_loop(engine: str, plant, controller, reference, measurement, n_columns: int):
+    """The compiled loop for this run (after the resets), or None if it cannot be loaded and ``engine`` is auto."""
+    from twin.sim.kernel import CompiledLoop, KernelUnavailable
+    try:
+        return CompiledLoop(plant, controller, reference, measurement, n_columns)
+    except KernelUnavailable as exc:
+        if engine == "compiled":
+            raise UserError(f"the compiled loop cannot run this: {str(exc).rstrip('.')}; "
+                            f"use the Python loop (engine 'python').") from exc
+        return None
+
+
+def _run_compiled(compiled, n: int, recorders, progress) -> None:
+    """Run ``n`` steps in compiled blocks, handing each block to every recorder, then sync the objects."""
+    from twin.sim.kernel.loop import block_steps
+    size = block_steps(n)
+    rows = np.empty((size, compiled.n_columns))
+    last = None
+    k = 0
+    try:
+        while k < n:
+            block = rows[: min(size, n - k)]
+            done = compiled.run(block)
+            if done:
+                written = block[:done]
+                for r in recorders:
+                    record_block(r, written)
+                last = written[-1].copy()
+                k += done
+            error = compiled.failure()
+            if error is not None:
+                raise error
+            if progress is not None:
+                progress(k / n)
+    finally:
+        compiled.sync(last)
+
+
+def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorders, progress) -> None:
+    """Run ``n`` steps one at a time in Python from the measurement ``m`` (the reference path)."""
+    dt = plant.control_period
+    row = np.empty(n_columns)
+    nan4 = [math.nan] * 4
+    nan2 = [math.nan] * 2
+    v_max = plant.v_max
+    every = max(1, n // 100)
+    for k in range(n):
+        t = k * dt
+        ref = reference.at(t)
+        v_cmd = np.asarray(controller.update(t, m, ref), dtype=float)
+        internals = controller.internals()
+        m_next = plant.step(v_cmd)
+        # The row is assembled as one list of floats and written in one assignment: a dozen
+        # slice assignments of 2-vectors cost twice as much. Same values, same order.
+        r0, r1, r2 = (np.asarray(a, dtype=float).tolist() for a in ref)
+        if m.state is not None:
+            state = m.state.tolist()
+            err = (r0[0] - state[0], r0[1] - state[1])
+        else:
+            state = nan4
+            ang = m.angles.tolist()
+            err = (r0[0] - ang[0], r0[1] - ang[1])
+        vc = v_cmd.tolist()
+        if m_next.volts is not None:
+            applied = m_next.volts.tolist()
+        else:
+            applied = [min(max(v, -v_max), v_max) for v in vc]
+        dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
+        row[:] = [t, *state, *m.angles.tolist(), *m.rates.tolist(), *r0, *r1, *r2, *err, *vc, *applied, *dist,
+                  *internals.values()]
+        for r in recorders:
+            r.record(row)
+        m = m_next
+        if progress is not None and k % every == 0:
+            progress(k / n)
