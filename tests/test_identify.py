@@ -66,7 +66,7 @@ def log() -> Recording:
 # -- the kernel ----------------------------------------------------------------------------------
 def test_kernel_is_exact_on_quadratics():
     dt = 1e-3
-    k = identify.Kernel.gaussian(0.02, dt)
+    k = identify.SmoothingKernel.gaussian(0.02, dt)
     t = np.arange(2000) * dt
     x = 3.0 - 2.0 * t + 5.0 * t**2
     J = k.half_width
@@ -80,7 +80,7 @@ def test_kernel_is_exact_on_quadratics():
 def test_kernel_derivatives_commute_with_smoothing_on_a_sine():
     """d2 of the raw signal equals the smoothed second derivative: why smoothing both sides adds no bias."""
     dt, w = 1e-3, 2 * math.pi * 1.5
-    k = identify.Kernel.gaussian(0.04, dt)
+    k = identify.SmoothingKernel.gaussian(0.04, dt)
     t = np.arange(6000) * dt
     x = np.sin(w * t)
     np.testing.assert_allclose(k.apply(k.d2, x), k.apply(k.smooth, -w * w * np.sin(w * t)), atol=2e-3 * w * w)

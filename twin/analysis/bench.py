@@ -136,7 +136,7 @@ def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
 
 def single_run(seconds: float, repeats: int) -> dict:
     """``single_run_ratio`` and ``logging_overhead``: bare loop, run, logged run, interleaved."""
-    from twin.sim.experiment import mcap_log
+    from twin.io.log import mcap_log
 
     _, truth, _ = _case1()
     bare, bare_c, plain, logged, python = [], [], [], [], []

@@ -68,7 +68,7 @@ def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int =
     """
     steps = int(round(duration / 1e-3))
     plain, logged, size = [], [], 0
-    from twin.sim.experiment import mcap_log
+    from twin.io.log import mcap_log
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
@@ -111,7 +111,7 @@ def measure_recorders(plant_kind: str = "mujoco", duration: float = 60.0, block:
 
     The run is Case I with the learning controller and ideal sensors on ``plant_kind``; its rows
     are recorded again by a :class:`~twin.core.recording.MemoryRecorder` and by an MCAP recorder made as
-    ``run`` makes it (:func:`twin.sim.experiment.mcap_log`: the model attached, chunks written in the
+    ``run`` makes it (:func:`twin.io.log.mcap_log`: the model attached, chunks written in the
     loop's thread), and by an MCAP recorder with a writer thread (as realtime loops log).
 
     Returns
@@ -124,7 +124,8 @@ def measure_recorders(plant_kind: str = "mujoco", duration: float = 60.0, block:
     import numpy as np
 
     from twin.sim import scenarios
-    from twin.sim.experiment import mcap_log, run_scenario
+    from twin.sim.experiment import run_scenario
+    from twin.io.log import mcap_log
     from twin.io.log import McapRecorder
     from twin.core.recording import MemoryRecorder
 

@@ -136,7 +136,7 @@ class Fit:
 
 # -- smoothing and differentiation ---------------------------------------------------------------
 @dataclass(frozen=True)
-class Kernel:
+class SmoothingKernel:
     """A sampled Gaussian and its first two derivatives as correlation weights, exact on quadratics.
 
     ``smooth @ x[k-J:k+J+1]`` is the smoothed value at ``k``; ``d1`` and ``d2`` give the first and
@@ -153,7 +153,7 @@ class Kernel:
         return (len(self.smooth) - 1) // 2
 
     @classmethod
-    def gaussian(cls, sigma_s: float, dt: float) -> "Kernel":
+    def gaussian(cls, sigma_s: float, dt: float) -> "SmoothingKernel":
         half = max(2, int(math.ceil(4.0 * sigma_s / dt)))
         tau = np.arange(-half, half + 1) * dt
         g = np.exp(-0.5 * (tau / sigma_s) ** 2)
@@ -310,7 +310,7 @@ def identify(rec: Recording, prior: paramsets.ParamSet | None = None, smoothing_
     if t_end is not None:
         sel &= d["t"] <= t_end
     d = {k: v[sel] for k, v in d.items()}
-    kern = Kernel.gaussian(smoothing_s, dt)
+    kern = SmoothingKernel.gaussian(smoothing_s, dt)
     J = kern.half_width
     n = len(d["t"])
     if n < 2 * J + 50:

@@ -32,7 +32,7 @@ def main(args) -> int:
         if not args.quiet:
             print(f"bench: {text}", file=sys.stderr, flush=True)
 
-    from twin.sim.experiment import out_file
+    from twin.core.outputs import out_file
 
     out_file(args.json)                   # before minutes of measuring
     doc = run_bench(quick=args.quick, progress=say)

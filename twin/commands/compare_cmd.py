@@ -7,7 +7,9 @@ import argparse
 from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
                                   command_line)
-from twin.sim.experiment import mcap_log, out_dir, run_scenario
+from twin.sim.experiment import run_scenario
+from twin.core.outputs import out_dir
+from twin.io.log import mcap_log
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
 

@@ -8,7 +8,7 @@ import sys
 
 from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.sim.experiment import out_dir
+from twin.core.outputs import out_dir
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
 from twin.io.mavlink.signing import load_key

@@ -55,7 +55,7 @@ def _truth(meta: dict):
 def main(args) -> int:
     if not (math.isfinite(args.smoothing_ms) and args.smoothing_ms > 0):
         raise UserError(f"--smoothing-ms must be a positive number of milliseconds, got {args.smoothing_ms}.")
-    from twin.sim.experiment import out_file
+    from twin.core.outputs import out_file
     from twin.io.log import read_recording
 
     out = out_file(args.out)

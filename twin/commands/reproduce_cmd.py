@@ -10,7 +10,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from twin.sim import scenarios
 from twin.commands.common import add_engine_option
 from twin.core.errors import UserError
-from twin.sim.experiment import CONTROLLERS, margins_dict, mcap_log, out_dir, run_scenario
+from twin.sim.experiment import CONTROLLERS, margins_dict, run_scenario
+from twin.core.outputs import out_dir
+from twin.io.log import mcap_log
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
 

@@ -22,7 +22,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.sim.experiment import out_dir
+    from twin.core.outputs import out_dir
 
     out_dir(args.out)
     result = review_log(args.file, args.out)

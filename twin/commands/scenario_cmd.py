@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 
 def _save(a) -> int:
-    from twin.sim.experiment import out_file
+    from twin.core.outputs import out_file
 
     scenarios.save(scenarios.load(a.name), out_file(a.output))
     print(f"wrote {a.output}")

@@ -6,7 +6,7 @@ import argparse
 
 from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.sim.experiment import out_dir
+from twin.core.outputs import out_dir
 from twin.plants.registry import KINDS as PLANTS
 from twin.core.errors import UserError
 from twin.present.progress import Progress

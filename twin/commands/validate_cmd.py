@@ -8,7 +8,8 @@ import warnings
 
 from twin.sim import scenarios
 from twin.core.errors import UserError
-from twin.sim.experiment import CONTROLLERS, out_dir
+from twin.sim.experiment import CONTROLLERS
+from twin.core.outputs import out_dir
 
 
 def register(sub) -> None:

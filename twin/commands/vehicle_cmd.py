@@ -121,7 +121,7 @@ def log_path(args) -> Path | None:
         if args.log:
             raise UserError("--log and --no-log contradict each other; give one.")
         return None
-    from twin.sim.experiment import out_dir, out_file
+    from twin.core.outputs import out_dir, out_file
 
     if args.log:
         return out_file(args.log)

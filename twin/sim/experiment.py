@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 from controllers.factory import make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
-from twin.core.errors import UserError
 from twin.sim.loop import run_loop
 from twin.plants.registry import make_plant
 from twin.core.recording import Recording
@@ -136,48 +134,3 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
     finally:
         plant.close()
     return RunResult(result.recording, result.summary)
-
-
-def mcap_log(path: str | Path, command: str | None = None):
-    """A ``make_recorders`` for :func:`run_scenario` that logs the run to the MCAP file ``path``
-    with the MJCF of the run's parameter set attached."""
-    def make(true_params):
-        from twin.io.log import McapRecorder
-        from twin.plants.mujoco_plant import model_xml
-        extra = {"command": command} if command else None
-        # a simulated run: the loop writes its own chunks (twin.io.log.writer explains why it is faster)
-        return [McapRecorder(path, model_xml=model_xml(true_params), extra_meta=extra, writes_in_loop=True)]
-    return make
-
-
-def out_dir(path: str | Path) -> Path:
-    """Create (if needed) and return an output directory.
-
-    Raises
-    ------
-    UserError
-        If it cannot be created (a file in the way, no permission, a read-only file system).
-    """
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise UserError(f"the output directory {p} is a file, not a directory.")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create the output directory {p}: {exc.strerror or exc}.") from None
-    return p
-
-
-def out_file(path: str | Path) -> Path:
-    """An output file's path, its directory created (if needed), checked before any work is done.
-
-    Raises
-    ------
-    UserError
-        If the path is a directory or its directory cannot be created.
-    """
-    p = Path(path)
-    if p.is_dir():
-        raise UserError(f"the output {p} is a directory, not a file.")
-    out_dir(p.parent)
-    return p
