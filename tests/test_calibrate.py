@@ -10,10 +10,10 @@ import pytest
 
 from conftest import run_cli
 from test_replay import write_twin_csv
-from twin import params as paramsets
+from twin.core import params as paramsets
 from twin.analysis.calibrate import calibrate, load_input, read_steady_table
-from twin.errors import UserError
-from twin.excitation import Steps
+from twin.core.errors import UserError
+from twin.sim.excitation import Steps
 
 TRUE = dict(Kpp=0.0014, Dy=0.009, Ksp=0.05)
 

@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
-from twin import params as paramsets
-from twin.errors import UserError
-from twin.excitation import OpenLoopController, Steps
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.sim.excitation import OpenLoopController, Steps
 from twin.io.reallogs import shipped
 from twin.io.reallogs.csvlog import write_csv
 from twin.io.reallogs.load import load_log
-from twin.loop import run_loop
-from twin.plants import make_plant
-from twin.reference import AxisSignal, Reference
+from twin.sim.loop import run_loop
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
 
 STEPS = Steps(((0.3, 8.0, 0.0), (1.5, 8.0, 6.0), (2.7, -4.0, 6.0), (3.6, 0.0, -5.0)))
 
@@ -103,7 +103,7 @@ def test_replay_cli_mujoco_on_a_closed_loop_log_clips_the_commands(tmp_path):
 
 def test_an_mcap_log_of_a_run_replays_to_round_off(tmp_path):
     from twin.analysis.replay import replay
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     p = paramsets.load("quanser")
     path = tmp_path / "run.mcap"
     run_loop(make_plant("analytic", p), OpenLoopController(STEPS), Reference(AxisSignal(), AxisSignal()), 3.0,

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 from twin.io.reallogs.reallog import MEASURED, RealLog
-from twin.params import ParamSet
+from twin.core.params import ParamSet
 from twin.analysis.stand_models import Free, adapter_for
 
 #: Residual scale per column: an error this large costs 1 (rad, rad/s).
@@ -446,7 +446,7 @@ class Evaluation:
 def evaluate(cal: Calibration, plants=("analytic", "mujoco"), compare=("quanser",), progress=None) -> Evaluation:
     """Replay every fit and held-out experiment on ``plants`` with the calibrated set, and on the
     analytic plant with each set of ``compare`` (the starting point for comparison)."""
-    from twin import params as paramsets
+    from twin.core import params as paramsets
     from twin.analysis.replay import replay
     say = progress or (lambda text: None)
     replays, roles = {}, {}

@@ -1,8 +1,8 @@
 """Replaying a real log on the twin: the logged voltages, open loop, from the log's first state.
 
-:func:`replay` builds the plant a parameter set asks for (:func:`twin.plants.make_plant`), drives
-it with :class:`twin.excitation.OpenLoopController` on :class:`twin.excitation.LoggedVoltages`
-through the ordinary closed loop (:func:`twin.loop.run_loop`, at the twin's 1 ms control period),
+:func:`replay` builds the plant a parameter set asks for (:func:`twin.plants.registry.make_plant`), drives
+it with :class:`twin.sim.excitation.OpenLoopController` on :class:`twin.sim.excitation.LoggedVoltages`
+through the ordinary closed loop (:func:`twin.sim.loop.run_loop`, at the twin's 1 ms control period),
 and samples the true state at the log's sample times. A commanded voltage beyond the plant's
 ``v_max`` is clamped there, as the AERO's amplifier clips it.
 
@@ -18,13 +18,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.errors import UserError
-from twin.excitation import LoggedVoltages, OpenLoopController
+from twin.core.errors import UserError
+from twin.sim.excitation import LoggedVoltages, OpenLoopController
 from twin.io.reallogs.reallog import MEASURED, STATE_COLUMNS, RealLog
-from twin.loop import run_loop
-from twin.params import ParamSet
-from twin.plants import make_plant
-from twin.reference import AxisSignal, Reference
+from twin.sim.loop import run_loop
+from twin.core.params import ParamSet
+from twin.plants.registry import make_plant
+from twin.core.reference import AxisSignal, Reference
 
 #: The twin's control period, s (the loop's; the plants integrate at it).
 CONTROL_PERIOD_S = 1e-3
@@ -93,7 +93,7 @@ def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None)
         The plant's parameters (its fidelity decides the model).
     plant : {'mujoco', 'analytic'}
     progress : callable, optional
-        Fraction done, as :func:`twin.loop.run_loop` calls it.
+        Fraction done, as :func:`twin.sim.loop.run_loop` calls it.
 
     Raises
     ------

@@ -11,7 +11,7 @@ gives it, for one fidelity,
   equilibrium pitch with one motor at ``volts``;
 * ``free``: the parameters a fit of the real stand frees by default, with bounds.
 
-The laws themselves live in the model modules (:mod:`twin.analytic` for the paper's Eqs. (1)-(2));
+The laws themselves live in the model modules (:mod:`twin.core.equations` for the paper's Eqs. (1)-(2));
 nothing here restates them.
 """
 
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import analytic
-from twin.errors import UserError
-from twin.params import ParamSet
+from twin.core import equations as analytic
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ import argparse
 import shlex
 import sys
 
-from twin import params as paramsets
-from twin.errors import UserError
-from twin.experiment import out_dir, out_file
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.core.outputs import out_dir, out_file
 
 
 def register(sub) -> None:

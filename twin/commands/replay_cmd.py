@@ -6,10 +6,10 @@ import argparse
 import json
 import sys
 
-from twin import params as paramsets
+from twin.core import params as paramsets
 from twin.commands.common import PLANT_KINDS
-from twin.errors import UserError
-from twin.experiment import out_dir
+from twin.core.errors import UserError
+from twin.core.outputs import out_dir
 
 
 def register(sub) -> None:
@@ -47,7 +47,7 @@ def main(args) -> int:
     from twin.analysis.replay import check_measured_columns, replay
     from twin.io.reallogs.csvlog import write_csv
     from twin.io.reallogs.load import load_log
-    from twin.progress import Progress
+    from twin.present.progress import Progress
 
     log = load_log(args.log, args.start, args.end)
     check_measured_columns(log)

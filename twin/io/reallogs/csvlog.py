@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 from twin.io.reallogs.reallog import MEASURED, RealLog, check
 
 APPLIED = ("v_main_V", "v_tail_V")

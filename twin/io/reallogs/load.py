@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 from twin.io.reallogs import shipped
 from twin.io.reallogs.csvlog import read_csv
 from twin.io.reallogs.mcaplog import read_mcap

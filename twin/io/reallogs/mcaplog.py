@@ -4,8 +4,8 @@
 Which columns become what:
 
 * voltages: the applied voltages ``v_p, v_y`` (after clamping). In a run's log row ``k`` holds the
-  voltages applied over ``[t_k, t_k+1)`` (:mod:`twin.loop`); a vehicle's log row holds those applied
-  over the period that *ended* at its time (:meth:`twin.mavlink.vehicle.Vehicle._record`), so its
+  voltages applied over ``[t_k, t_k+1)`` (:mod:`twin.sim.loop`); a vehicle's log row holds those applied
+  over the period that *ended* at its time (:meth:`twin.io.mavlink.vehicle.Vehicle._record`), so its
   voltages are moved one row earlier and its last row dropped;
 * measurements: what the sensors gave (``meas_theta, meas_psi, meas_theta_dot, meas_psi_dot``), not
   the true state a simulated plant also logs: a replay is compared with what a stand measures;
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 from twin.io.reallogs.reallog import RealLog, check
 
 #: MCAP channel -> real-log column.
@@ -40,10 +40,10 @@ def read_mcap(path, *, name: str | None = None) -> RealLog:
     Raises
     ------
     UserError
-        A missing or damaged file (from :func:`twin.log.reader.read_log`), a log without ``t`` or
+        A missing or damaged file (from :func:`twin.io.log.reader.read_log`), a log without ``t`` or
         ``v_p, v_y``, no row with voltages, or anything :func:`twin.io.reallogs.reallog.check` refuses.
     """
-    from twin.log.reader import read_recording
+    from twin.io.log.reader import read_recording
     path = Path(path)
     if not path.is_file():
         raise UserError(f"log '{path}' does not exist.")

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 
 #: Columns a log may carry besides time and voltages, and the index of each in the replayed state
 #: ``(theta, psi, theta_dot, psi_dot, omega_main, omega_tail)``.

@@ -14,7 +14,7 @@ from importlib import resources
 
 import numpy as np
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 
 PREFIX = "real-aero:"
 DATA = ("data", "real-aero")
