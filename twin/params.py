@@ -11,6 +11,17 @@ each with the source it came from. Three sets ship with the project (``twin/para
 ``quanser``
     Quanser's published linear AERO model, including the pitch stiffness Ksp the paper omits.
 
+``real-aero``
+    The stand model of one real AERO (rotor fidelity, below), provisional numbers seeded from the
+    thesis' fits to that stand's measurements (``../shared/data/real-aero/README.md``).
+
+Fidelity. A set is of ``ideal`` fidelity (the paper's rotors: torque ``K V`` at once) unless its file
+has a ``[rotor]`` table, which makes it a ``rotor`` set: each rotor a DC motor driving a spinning
+propeller whose thrust and drag torque grow with ``omega |omega|`` (:class:`Rotor`, docs/stand-model.md).
+A rotor set may also carry the stand's extra body terms, Coulomb friction ``Cp``, ``Cy`` and the centre
+of mass ``h_cm`` below the pitch axis (:data:`STAND_FIELDS`); an ideal set must leave them at 0,
+because the paper-fidelity models (Eqs. (1)-(2), the compiled loop, the batch engine) do not have them.
+
 A user's TOML file has the same layout (see :func:`to_toml`); :func:`load` refuses a bad file with
 a :class:`~twin.errors.UserError` naming the file and the field.
 """
@@ -69,7 +80,105 @@ MEANING: dict[str, str] = {
 FIELDS: tuple[str, ...] = tuple(UNITS)
 _POSITIVE = ("Jp", "Jy", "m", "g", "r_p", "r_y", "v_max")
 _NON_NEGATIVE = ("l_cm", "Dp", "Dy", "Ksp")
-BUILTIN = ("paper", "estimated", "quanser")
+BUILTIN = ("paper", "estimated", "quanser", "real-aero")
+
+#: Optional body terms of the stand model, in ``[values]`` (0 when absent), with their SI units.
+STAND_UNITS: dict[str, str] = {
+    "h_cm": "m",
+    "Cp": "N m",
+    "Cy": "N m",
+}
+STAND_MEANING: dict[str, str] = {
+    "h_cm": "centre-of-mass offset below the pitch axis (gravity restoring torque m g h_cm sin(theta))",
+    "Cp": "pitch Coulomb (dry) friction torque",
+    "Cy": "yaw Coulomb (dry) friction torque",
+}
+STAND_FIELDS: tuple[str, ...] = tuple(STAND_UNITS)
+
+#: The two rotors of a rotor-fidelity set, as named in the file (``[rotor.main]``, ``[rotor.tail]``).
+#: ``main`` is the front rotor (the paper's pitch rotor, voltage V_p), ``tail`` the yaw rotor (V_y).
+ROTORS: tuple[str, ...] = ("main", "tail")
+
+#: Fields of each rotor table, with their SI units.
+ROTOR_UNITS: dict[str, str] = {
+    "R": "ohm",
+    "k_m": "N m/A",
+    "L": "H",
+    "i_max": "A",
+    "J": "kg m^2",
+    "b": "N m s/rad",
+    "c": "N m",
+    "kf_fwd": "N s^2/rad^2",
+    "kf_rev": "N s^2/rad^2",
+    "kd_fwd": "N m s^2/rad^2",
+    "kd_rev": "N m s^2/rad^2",
+    "spin": "1",
+}
+ROTOR_MEANING: dict[str, str] = {
+    "R": "motor terminal resistance",
+    "k_m": "motor torque constant (= back-EMF constant, V s/rad)",
+    "L": "motor inductance (the models take the current as quasi-static, docs/stand-model.md)",
+    "i_max": "amplifier peak current limit",
+    "J": "spin inertia of motor rotor plus propeller about the spin axis",
+    "b": "rotor viscous friction (bearings, brushes)",
+    "c": "rotor Coulomb (dry) friction",
+    "kf_fwd": "thrust per omega^2, spinning forward (omega > 0)",
+    "kf_rev": "thrust per omega^2, spinning backward (omega < 0)",
+    "kd_fwd": "aerodynamic drag torque per omega^2, forward",
+    "kd_rev": "aerodynamic drag torque per omega^2, backward",
+    "spin": "+1 if the rotor spins about +thrust axis for positive voltage, -1 if about -thrust axis (propeller handedness)",
+}
+ROTOR_FIELDS: tuple[str, ...] = tuple(ROTOR_UNITS)
+_ROTOR_POSITIVE = ("R", "k_m", "i_max", "J")
+_ROTOR_NON_NEGATIVE = ("L", "b", "c", "kf_fwd", "kf_rev", "kd_fwd", "kd_rev")
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One rotor of the stand: a DC motor on the amplifier, spinning a propeller (SI units).
+
+    The shaft speed ``omega`` (rad/s) is relative to the beam, positive for a positive voltage.
+    With the current quasi-static, the motor torque is ``k_m clip((V - k_m omega)/R, -i_max, i_max)``;
+    the air pushes the rotor along its thrust axis with ``kf omega |omega|`` and brakes it with the
+    torque ``kd omega |omega|``, with ``kf, kd`` the forward or reverse coefficient by the sign of omega.
+
+    Attributes
+    ----------
+    R, k_m, L, i_max : float
+        Motor resistance (ohm), torque constant (N m/A), inductance (H), amplifier current limit (A).
+    J : float
+        Spin inertia, motor plus propeller, kg m^2.
+    b, c : float
+        Rotor viscous (N m s/rad) and Coulomb (N m) friction.
+    kf_fwd, kf_rev : float
+        Thrust coefficients, N s^2/rad^2.
+    kd_fwd, kd_rev : float
+        Drag-torque coefficients, N m s^2/rad^2.
+    spin : float
+        +1 or -1: the spin axis is ``spin`` times the thrust axis (propeller handedness).
+    """
+
+    R: float
+    k_m: float
+    L: float
+    i_max: float
+    J: float
+    b: float
+    c: float
+    kf_fwd: float
+    kf_rev: float
+    kd_fwd: float
+    kd_rev: float
+    spin: float
+
+    def values(self) -> dict[str, float]:
+        """The fields as a plain dict, in file order."""
+        return {k: float(getattr(self, k)) for k in ROTOR_FIELDS}
+
+    @property
+    def tau_e(self) -> float:
+        """Electrical time constant L/R, s."""
+        return self.L / self.R
 
 
 @dataclass(frozen=True)
@@ -123,6 +232,59 @@ class ParamSet:
     v_max: float
     description: str = ""
     sources: dict = field(default_factory=dict, compare=False, hash=False)
+    h_cm: float = 0.0
+    Cp: float = 0.0
+    Cy: float = 0.0
+    main: Rotor | None = None
+    tail: Rotor | None = None
+
+    @property
+    def fidelity(self) -> str:
+        """``rotor`` for a set with rotor tables (the stand model), else ``ideal`` (the paper's rotors)."""
+        return "rotor" if self.main is not None else "ideal"
+
+    def rotor(self, which: str) -> Rotor:
+        """The rotor ``main`` or ``tail`` of a rotor-fidelity set."""
+        r = getattr(self, which) if which in ROTORS else None
+        if r is None:
+            raise UserError(f"parameter set '{self.name}' has no rotor '{which}' (it is of {self.fidelity} fidelity).")
+        return r
+
+    def flat_values(self) -> dict[str, float]:
+        """Every number of the set by its flat name: FIELDS, then STAND_FIELDS, then ``main.R`` ... ``tail.spin``."""
+        out = self.values()
+        out.update({k: float(getattr(self, k)) for k in STAND_FIELDS})
+        for w in ROTORS:
+            r = getattr(self, w)
+            if r is not None:
+                out.update({f"{w}.{k}": v for k, v in r.values().items()})
+        return out
+
+    def replace_flat(self, changes: dict, note: str = "") -> "ParamSet":
+        """A copy with numbers changed by flat name (``Jp``, ``Cy``, ``main.kf_fwd``, ...), validated.
+
+        Each changed number's source becomes ``note`` if given, else says it was changed.
+        """
+        top, rot = {}, {w: {} for w in ROTORS}
+        for k, v in changes.items():
+            if "." in k:
+                w, f = k.split(".", 1)
+                if w not in ROTORS or f not in ROTOR_UNITS or getattr(self, w) is None:
+                    raise UserError(f"parameter set '{self.name}': no parameter '{k}'.")
+                rot[w][f] = float(v)
+            elif k in UNITS or k in STAND_UNITS:
+                top[k] = float(v)
+            else:
+                raise UserError(f"parameter set '{self.name}': no parameter '{k}'.")
+        for w in ROTORS:
+            if rot[w]:
+                top[w] = dataclasses.replace(getattr(self, w), **rot[w])
+        sources = dict(self.sources)
+        for k in changes:
+            sources[k] = note or ("changed from " + str(self.sources.get(k, self.name)))
+        out = dataclasses.replace(self, sources=sources, **top)
+        validate(out, where=f"parameter set '{self.name}'")
+        return out
 
     @property
     def K(self) -> np.ndarray:
@@ -142,7 +304,7 @@ class ParamSet:
         """A copy with some fields changed; the changed fields' sources say so."""
         sources = dict(self.sources)
         for k in changes:
-            if k in FIELDS:
+            if k in FIELDS or k in STAND_FIELDS:
                 sources[k] = "changed from " + str(self.sources.get(k, self.name))
         out = dataclasses.replace(self, sources=sources, **changes)
         validate(out, where=f"parameter set '{self.name}'")
@@ -168,6 +330,35 @@ def validate(p: ParamSet, where: str) -> None:
     for k in _NON_NEGATIVE:
         if getattr(p, k) < 0:
             raise UserError(f"{where}: field '{k}' must not be negative ({UNITS[k]}), got {getattr(p, k)}.")
+    for k in STAND_FIELDS:
+        v = getattr(p, k)
+        if not math.isfinite(v) or v < 0:
+            raise UserError(f"{where}: field '{k}' must be a finite number, not negative ({STAND_UNITS[k]}), got {v}.")
+    if p.fidelity == "ideal":
+        extra = [k for k in STAND_FIELDS if getattr(p, k) != 0.0]
+        if extra:
+            raise UserError(
+                f"{where}: field '{extra[0]}' ({STAND_MEANING[extra[0]]}) needs a rotor-fidelity set (tables "
+                f"[rotor.main] and [rotor.tail]); the paper-fidelity models do not have it."
+            )
+    elif p.tail is None:
+        raise UserError(f"{where}: a rotor-fidelity set needs both [rotor.main] and [rotor.tail].")
+    for w in ROTORS:
+        r = getattr(p, w)
+        if r is None:
+            continue
+        for k in ROTOR_FIELDS:
+            v = getattr(r, k)
+            if not math.isfinite(v):
+                raise UserError(f"{where}: field 'rotor.{w}.{k}' is {v}, not a finite number.")
+        for k in _ROTOR_POSITIVE:
+            if getattr(r, k) <= 0:
+                raise UserError(f"{where}: field 'rotor.{w}.{k}' must be positive ({ROTOR_UNITS[k]}), got {getattr(r, k)}.")
+        for k in _ROTOR_NON_NEGATIVE:
+            if getattr(r, k) < 0:
+                raise UserError(f"{where}: field 'rotor.{w}.{k}' must not be negative ({ROTOR_UNITS[k]}), got {getattr(r, k)}.")
+        if r.spin not in (1.0, -1.0):
+            raise UserError(f"{where}: field 'rotor.{w}.spin' must be +1 or -1, got {r.spin}.")
     det = p.Kpp * p.Kyy - p.Kpy * p.Kyp
     scale = max(abs(p.Kpp * p.Kyy), abs(p.Kpy * p.Kyp), 1e-300)
     if abs(det) <= 1e-9 * scale:
@@ -183,16 +374,18 @@ def from_dict(doc: dict, where: str, name: str) -> ParamSet:
     The document has a ``[values]`` table with every field of :data:`FIELDS`, optional top-level
     ``name`` and ``description`` strings, and an optional ``[sources]`` table of strings.
     """
-    allowed_top = {"name", "description", "values", "sources"}
+    allowed_top = {"name", "description", "values", "sources", "rotor"}
     for k in doc:
         if k not in allowed_top:
-            raise UserError(f"{where}: unknown top-level key '{k}' (expected name, description, [values], [sources]).")
+            raise UserError(
+                f"{where}: unknown top-level key '{k}' (expected name, description, [values], [sources], [rotor])."
+            )
     values = doc.get("values")
     if not isinstance(values, dict):
         raise UserError(f"{where}: missing table [values] with the parameters {', '.join(FIELDS)}.")
     for k in values:
-        if k not in UNITS:
-            raise UserError(f"{where}: unknown field 'values.{k}' (known: {', '.join(FIELDS)}).")
+        if k not in UNITS and k not in STAND_UNITS:
+            raise UserError(f"{where}: unknown field 'values.{k}' (known: {', '.join(FIELDS + STAND_FIELDS)}).")
     kwargs = {}
     for k in FIELDS:
         if k not in values:
@@ -201,19 +394,60 @@ def from_dict(doc: dict, where: str, name: str) -> ParamSet:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise UserError(f"{where}: field 'values.{k}' must be a number in {UNITS[k]}, got {type(v).__name__} {v!r}.")
         kwargs[k] = float(v)
+    for k in STAND_FIELDS:
+        if k in values:
+            v = values[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise UserError(f"{where}: field 'values.{k}' must be a number in {STAND_UNITS[k]}, got {v!r}.")
+            kwargs[k] = float(v)
+    kwargs.update(_rotors_from_dict(doc.get("rotor"), where))
     for key in ("name", "description"):
         if key in doc and not isinstance(doc[key], str):
             raise UserError(f"{where}: field '{key}' must be a string.")
     sources = doc.get("sources", {})
     if not isinstance(sources, dict) or any(not isinstance(s, str) for s in sources.values()):
         raise UserError(f"{where}: [sources] must be a table of strings, one per field.")
+    known = set(UNITS) | set(STAND_UNITS) | {f"{w}.{k}" for w in ROTORS for k in ROTOR_UNITS}
     for k in sources:
-        if k not in UNITS:
-            raise UserError(f"{where}: unknown field 'sources.{k}' (known: {', '.join(FIELDS)}).")
-    src = {k: sources.get(k, f"user file {where}") for k in FIELDS}
+        if k not in known:
+            raise UserError(f"{where}: unknown field 'sources.{k}' (known: {', '.join(FIELDS + STAND_FIELDS)}, "
+                            f"main.R ... tail.spin).")
+    present = list(FIELDS) + [k for k in STAND_FIELDS if k in values]
+    if "main" in kwargs:
+        present += [f"{w}.{k}" for w in ROTORS for k in ROTOR_FIELDS]
+    src = {k: sources.get(k, f"user file {where}") for k in present}
     p = ParamSet(name=doc.get("name", name), description=doc.get("description", ""), sources=src, **kwargs)
     validate(p, where)
     return p
+
+
+def _rotors_from_dict(table, where: str) -> dict:
+    """``{'main': Rotor, 'tail': Rotor}`` from a ``[rotor]`` table, or ``{}`` when there is none."""
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: [rotor] must be a table with sub-tables [rotor.main] and [rotor.tail].")
+    for w in table:
+        if w not in ROTORS:
+            raise UserError(f"{where}: unknown table 'rotor.{w}' (expected rotor.main and rotor.tail).")
+    out = {}
+    for w in ROTORS:
+        sub = table.get(w)
+        if not isinstance(sub, dict):
+            raise UserError(f"{where}: missing table [rotor.{w}] with the fields {', '.join(ROTOR_FIELDS)}.")
+        for k in sub:
+            if k not in ROTOR_UNITS:
+                raise UserError(f"{where}: unknown field 'rotor.{w}.{k}' (known: {', '.join(ROTOR_FIELDS)}).")
+        kw = {}
+        for k in ROTOR_FIELDS:
+            if k not in sub:
+                raise UserError(f"{where}: missing field 'rotor.{w}.{k}' ({ROTOR_MEANING[k]}, {ROTOR_UNITS[k]}).")
+            v = sub[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise UserError(f"{where}: field 'rotor.{w}.{k}' must be a number in {ROTOR_UNITS[k]}, got {v!r}.")
+            kw[k] = float(v)
+        out[w] = Rotor(**kw)
+    return out
 
 
 def load(name_or_path: str | Path) -> ParamSet:
@@ -235,12 +469,17 @@ def load(name_or_path: str | Path) -> ParamSet:
 
 def to_toml(p: ParamSet) -> str:
     """The set as TOML text that :func:`load` reads back to an equal set."""
-    doc = {
-        "name": p.name,
-        "description": p.description,
-        "values": p.values(),
-        "sources": {k: str(p.sources.get(k, "")) for k in FIELDS},
-    }
+    values = p.values()
+    names = list(FIELDS)
+    for k in STAND_FIELDS:
+        if getattr(p, k) != 0.0 or k in p.sources:
+            values[k] = float(getattr(p, k))
+            names.append(k)
+    doc = {"name": p.name, "description": p.description, "values": values}
+    if p.fidelity == "rotor":
+        doc["rotor"] = {w: getattr(p, w).values() for w in ROTORS}
+        names += [f"{w}.{k}" for w in ROTORS for k in ROTOR_FIELDS]
+    doc["sources"] = {k: str(p.sources.get(k, "")) for k in names}
     return tomli_w.dumps(doc)
 
 
@@ -251,10 +490,13 @@ def save(p: ParamSet, path: str | Path) -> None:
 
 def describe(p: ParamSet) -> str:
     """A human-readable table of the set: name, value, unit, source."""
-    lines = [f"parameter set '{p.name}': {p.description}".rstrip(": "), ""]
-    w = max(len(k) for k in FIELDS)
-    for k in FIELDS:
-        lines.append(f"  {k:<{w}}  {getattr(p, k):>12.6g}  {UNITS[k]:<10}  {p.sources.get(k, '')}")
+    lines = [f"parameter set '{p.name}' ({p.fidelity} fidelity): {p.description}".rstrip(": "), ""]
+    flat = p.flat_values()
+    units = dict(UNITS, **STAND_UNITS, **{f"{r}.{k}": u for r in ROTORS for k, u in ROTOR_UNITS.items()})
+    shown = [k for k in flat if k in FIELDS or getattr(p, k, 0.0) != 0.0 or k in p.sources or "." in k]
+    w = max(len(k) for k in shown)
+    for k in shown:
+        lines.append(f"  {k:<{w}}  {flat[k]:>12.6g}  {units[k]:<13}  {p.sources.get(k, '')}")
     a = p.authority
     lines.append("")
     lines.append(f"  actuator authority at ±{p.v_max:g} V: pitch {a[0]:.4g} N m, yaw {a[1]:.4g} N m")

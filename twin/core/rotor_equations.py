@@ -1,0 +1,303 @@
+"""The stand model: the AERO's body with two DC-motor rotors, friction and gravity (rotor fidelity).
+
+State ``x = (theta, psi, theta_dot, psi_dot, omega_main, omega_tail)``, rad, rad/s; inputs
+``V = (V_main, V_tail)``, volts (the paper's ``(V_p, V_y)``). ``omega`` is each rotor's shaft speed
+relative to the beam, positive for a positive voltage. docs/stand-model.md derives the equations; in
+short, with ``c, s = cos(theta), sin(theta)``, ``rho = l_cm c + h_cm s`` (horizontal distance of the
+centre of mass from the yaw axis), ``rho' = -l_cm s + h_cm c``, and the spin axes ``sigma_m z_beam``
+(main) and ``sigma_t e_pitch`` (tail), ``sigma = spin = +-1``::
+
+    a1 = Jp + m (l_cm^2 + h_cm^2)          b1 = Jy + m rho^2
+    (a1 - J_t) theta''   = r_p F_m - m g rho - Ksp theta - Dp theta' - fC(Cp, theta') + tau_p
+                           - sigma_t Q_t + m rho rho' psi'^2 - J_m sigma_m s psi' omega_m
+    (b1 - J_m c^2) psi'' = r_y c F_t - Dy psi' - fC(Cy, psi') + tau_y
+                           - sigma_m c Q_m - 2 m rho rho' theta' psi' - J_m c s theta' psi'
+                           + J_m sigma_m s theta' omega_m
+    omega_m' = (Q_m - D_m)/J_m - sigma_m (c psi'' - s theta' psi')
+    omega_t' = (Q_t - D_t)/J_t - sigma_t theta''
+
+with, per rotor, the motor torque ``k_m i``, ``i = clip((V - k_m omega)/R, -i_max, i_max)`` (current
+quasi-static: L/R = 0.14 ms against a 1 ms step, docs/stand-model.md gives the error), the shaft torque
+``Q = k_m i - b omega - fC(c, omega)`` between beam and rotor, and the air's thrust ``F = kf omega|omega|``
+along the thrust axis and drag torque ``D = kd omega|omega|`` against the spin (``kf``, ``kd`` the forward
+or reverse coefficient by the sign of omega). The terms in ``J omega`` with a body rate are the
+gyroscopic coupling of the spinning rotors; ``- sigma Q`` is the reaction torque of each motor on the
+beam (including what accelerates the rotor). The body inertias ``Jp, Jy`` are those of beam and rotors
+together (rotors locked), as a parameter set gives them; the model adds only what spinning changes.
+
+Dry friction ``fC(C, v) = clip(beta M v, -C, C)``: Coulomb friction ``C`` while slipping, and while
+(nearly) stuck the soft stick of MuJoCo's ``frictionloss`` constraint with the solver settings the
+rotor twin uses (:data:`STICK_RATE` ``beta = d B``, ``M`` the axis' inertia), so the analytic model and
+the MuJoCo twin stop the same way.
+
+Every function broadcasts: a :class:`StandModel` may hold numpy arrays (one entry per parameter set,
+:meth:`StandModel.stack`) and ``x`` a batch ``(..., 6)``, which is how calibration simulates many
+candidate sets at once. :class:`Effects` switches single effects off so that their worth can be measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+
+from twin.params import ParamSet
+
+#: Soft-stick rate of dry friction, 1/s: MuJoCo's ``frictionloss`` constraint with ``solref_friction =
+#: (0.01, 1)`` and ``solimp_friction = (0.99, 0.99, ...)`` relaxes a stuck joint's velocity at
+#: ``d B = 0.99 * 2 / (0.99 * 0.01) = 200`` per second (MuJoCo's reference acceleration ``-B v`` with
+#: ``B = 2 / (d_max timeconst)``, impedance ``d``). The rotor twin sets those solver values
+#: (twin.plants.rotor_model.FRICTION_SOLREF, FRICTION_SOLIMP), the analytic model uses this rate.
+STICK_RATE = 200.0
+
+#: The state's components, in order.
+STATE = ("theta", "psi", "theta_dot", "psi_dot", "omega_main", "omega_tail")
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Which parts of the stand model are on; all on is the stand model.
+
+    Attributes
+    ----------
+    lag : bool
+        Rotor dynamics. Off: each rotor turns at its steady speed for the voltage at once
+        (:func:`steady_speed`); the beam feels the steady drag reaction, not what accelerates a rotor.
+    square : bool
+        Thrust and drag in ``omega |omega|``. Off: linear in omega, ``omega_lin omega``, equal at
+        ``omega = linear_speed``.
+    dry_friction : bool
+        Coulomb friction on pitch, yaw and the rotors. Off: ``Cp = Cy = c = 0``.
+    gyro : bool
+        Gyroscopic coupling of the spinning main rotor (the terms ``J_m omega_m`` times a body rate).
+        The tail rotor spins about the pitch axis and has none.
+    linear_speed : float
+        rad/s, where the linear law of ``square = False`` meets the quadratic (default 180 rad/s, the
+        stand's rotor speed at 10 V).
+    """
+
+    lag: bool = True
+    square: bool = True
+    dry_friction: bool = True
+    gyro: bool = True
+    linear_speed: float = 180.0
+
+
+ALL_ON = Effects()
+
+
+@dataclass(frozen=True)
+class StandModel:
+    """The numbers of the stand model, flat; each a float or a numpy array (one entry per set).
+
+    Body: ``Jp, Jy, m, l_cm, h_cm, g, Dp, Dy, Ksp, Cp, Cy, r_p, r_y`` as in
+    :class:`twin.params.ParamSet`. Rotors: ``<f>_m`` (main) and ``<f>_t`` (tail) for ``R, k, i_max,
+    J, b, c, kf_fwd, kf_rev, kd_fwd, kd_rev, spin`` of :class:`twin.params.Rotor` (``k`` is ``k_m``).
+    """
+
+    Jp: object
+    Jy: object
+    m: object
+    l_cm: object
+    h_cm: object
+    g: object
+    Dp: object
+    Dy: object
+    Ksp: object
+    Cp: object
+    Cy: object
+    r_p: object
+    r_y: object
+    R_m: object
+    k_m: object
+    i_max_m: object
+    J_m: object
+    b_m: object
+    c_m: object
+    kf_fwd_m: object
+    kf_rev_m: object
+    kd_fwd_m: object
+    kd_rev_m: object
+    spin_m: object
+    R_t: object
+    k_t: object
+    i_max_t: object
+    J_t: object
+    b_t: object
+    c_t: object
+    kf_fwd_t: object
+    kf_rev_t: object
+    kd_fwd_t: object
+    kd_rev_t: object
+    spin_t: object
+
+    @classmethod
+    def of(cls, p: ParamSet) -> "StandModel":
+        """The stand model of a rotor-fidelity set (``UserError`` for an ideal one)."""
+        kw = {k: float(getattr(p, k)) for k in _BODY}
+        for suffix, which in (("m", "main"), ("t", "tail")):
+            r = p.rotor(which)
+            for f in _ROTOR:
+                kw[f"{f}_{suffix}"] = float(getattr(r, "k_m" if f == "k" else f))
+        return cls(**kw)
+
+    @classmethod
+    def stack(cls, sets: Sequence[ParamSet]) -> "StandModel":
+        """One model whose numbers are arrays of shape ``(len(sets),)``: a batch of candidate sets."""
+        models = [cls.of(p) for p in sets]
+        return cls(**{f.name: np.array([getattr(s, f.name) for s in models]) for f in fields(cls)})
+
+
+_BODY = ("Jp", "Jy", "m", "l_cm", "h_cm", "g", "Dp", "Dy", "Ksp", "Cp", "Cy", "r_p", "r_y")
+_ROTOR = ("R", "k", "i_max", "J", "b", "c", "kf_fwd", "kf_rev", "kd_fwd", "kd_rev", "spin")
+
+
+def _dry(C, rate_inertia, v):
+    """Dry friction torque opposing ``v``: ``clip(beta M v, -C, C)`` (module docstring), N m."""
+    return np.minimum(np.maximum(STICK_RATE * rate_inertia * v, -C), C)
+
+
+def motor_torque(k, R, i_max, volts, omega):
+    """Motor torque ``k clip((V - k omega)/R, -i_max, i_max)``, N m (quasi-static current)."""
+    return k * np.minimum(np.maximum((volts - k * omega) / R, -i_max), i_max)
+
+
+def air(kf_fwd, kf_rev, kd_fwd, kd_rev, omega, effects: Effects = ALL_ON):
+    """Thrust (N, along the thrust axis) and drag torque (N m, against the spin) at rotor speed ``omega``."""
+    w2 = omega * np.abs(omega) if effects.square else effects.linear_speed * omega
+    fwd = omega >= 0.0
+    return np.where(fwd, kf_fwd, kf_rev) * w2, np.where(fwd, kd_fwd, kd_rev) * w2
+
+
+def steady_speed(M: StandModel, volts, which: str, effects: Effects = ALL_ON):
+    """The speed a rotor settles at under a constant voltage with the beam at rest, rad/s.
+
+    Solves ``k i(V, omega) = b omega + c sign(omega) + kd omega |omega|`` (with the current limit);
+    0 where the voltage cannot overcome the dry friction. ``which`` is ``main`` or ``tail``.
+    """
+    s = "m" if which == "main" else "t"
+    k, R, imax, b = (getattr(M, f"{f}_{s}") for f in ("k", "R", "i_max", "b"))
+    c = getattr(M, f"c_{s}") if effects.dry_friction else 0.0
+    v = np.asarray(volts, dtype=float)
+    sign = np.where(v >= 0.0, 1.0, -1.0)
+    kd = np.where(v >= 0.0, getattr(M, f"kd_fwd_{s}"), getattr(M, f"kd_rev_{s}"))
+    av = np.abs(v)
+
+    def solve(drive, slope):
+        # kd' w^2 + slope w - drive = 0 for w >= 0 (kd' = kd, or linear: kd*linear_speed folded into slope)
+        if effects.square:
+            disc = np.sqrt(slope * slope + 4.0 * kd * np.maximum(drive, 0.0))
+            safe = np.where(kd > 0.0, 2.0 * kd, 1.0)
+            w = np.where(kd > 0.0, (disc - slope) / safe, np.maximum(drive, 0.0) / slope)
+        else:
+            w = np.maximum(drive, 0.0) / (slope + kd * effects.linear_speed)
+        return w
+
+    w = solve(k * av / R - c, b + k * k / R)            # current below the limit
+    over = (av - k * w) / R > imax                       # then the limit holds the current
+    w_lim = solve(k * imax - c, b)
+    return sign * np.where(over, w_lim, w)
+
+
+def derivative(M: StandModel, x, volts, tau=0.0, effects: Effects = ALL_ON):
+    """``x_dot`` of the stand model, shape ``(..., 6)``; ``volts (..., 2)`` V, ``tau (..., 2)`` N m on (pitch, yaw)."""
+    x = np.asarray(x, dtype=float)
+    v = np.asarray(volts, dtype=float)
+    t = np.broadcast_to(np.asarray(tau, dtype=float), v.shape)
+    th, thd, psd = x[..., 0], x[..., 2], x[..., 3]
+    s, c = np.sin(th), np.cos(th)
+    rho = M.l_cm * c + M.h_cm * s
+    drho = -M.l_cm * s + M.h_cm * c
+    a1 = M.Jp + M.m * (M.l_cm * M.l_cm + M.h_cm * M.h_cm)
+    b1 = M.Jy + M.m * rho * rho
+    dry = effects.dry_friction
+    if effects.lag:
+        wm, wt = x[..., 4], x[..., 5]
+    else:
+        wm = steady_speed(M, v[..., 0], "main", effects)
+        wt = steady_speed(M, v[..., 1], "tail", effects)
+    Fm, Dm = air(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, wm, effects)
+    Ft, Dt = air(M.kf_fwd_t, M.kf_rev_t, M.kd_fwd_t, M.kd_rev_t, wt, effects)
+    # body torques without the rotors' reaction
+    qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + t[..., 0] + M.m * rho * drho * psd * psd
+    qy = M.r_y * c * Ft - M.Dy * psd + t[..., 1] - 2.0 * M.m * rho * drho * thd * psd
+    if dry:
+        qp = qp - _dry(M.Cp, a1, thd)
+        qy = qy - _dry(M.Cy, b1, psd)
+    if effects.gyro:
+        qp = qp - M.J_m * M.spin_m * s * psd * wm
+        qy = qy + M.J_m * M.spin_m * s * thd * wm
+    zero = np.zeros_like(th * wm)
+    if not effects.lag:
+        # rotors at their steady speed: the beam feels the steady reaction, the drag torque
+        thdd = (qp - M.spin_t * Dt) / a1
+        psdd = (qy - M.spin_m * c * Dm) / b1
+        return np.stack([thd + zero, psd + zero, thdd + zero, psdd + zero, zero, zero], axis=-1)
+    # shaft torques between beam and rotor: motor minus bearing friction
+    Qm = motor_torque(M.k_m, M.R_m, M.i_max_m, v[..., 0], wm) - M.b_m * wm
+    Qt = motor_torque(M.k_t, M.R_t, M.i_max_t, v[..., 1], wt) - M.b_t * wt
+    if dry:
+        Qm = Qm - _dry(M.c_m, M.J_m, wm)
+        Qt = Qt - _dry(M.c_t, M.J_t, wt)
+    thdd = (qp - M.spin_t * Qt) / (a1 - M.J_t)
+    psdd = (qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd) / (b1 - M.J_m * c * c)
+    wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
+    wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
+    return np.stack([thd + zero, psd + zero, thdd + zero, psdd + zero, wmd, wtd], axis=-1)
+
+
+def settle(M: StandModel, x, volts, effects: Effects = ALL_ON):
+    """``x`` with the rotor speeds set to their steady values when ``effects.lag`` is off (else ``x``)."""
+    x = np.asarray(x, dtype=float)
+    if effects.lag:
+        return x
+    v = np.asarray(volts, dtype=float)
+    out = np.array(np.broadcast_to(x, np.broadcast_shapes(x.shape, v.shape[:-1] + (6,))))
+    out[..., 4] = steady_speed(M, v[..., 0], "main", effects)
+    out[..., 5] = steady_speed(M, v[..., 1], "tail", effects)
+    return out
+
+
+def rk4_step(M: StandModel, x, volts, tau, dt: float, effects: Effects = ALL_ON):
+    """One classical Runge-Kutta step of ``dt`` s with volts and tau held; shape as ``x`` (``(..., 6)``)."""
+    x = np.asarray(x, dtype=float)
+    k1 = derivative(M, x, volts, tau, effects)
+    k2 = derivative(M, x + 0.5 * dt * k1, volts, tau, effects)
+    k3 = derivative(M, x + 0.5 * dt * k2, volts, tau, effects)
+    k4 = derivative(M, x + dt * k3, volts, tau, effects)
+    return settle(M, x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), volts, effects)
+
+
+def simulate(M: StandModel, x0, volts, dt: float = 1e-3, tau=0.0, effects: Effects = ALL_ON, substeps: int = 1):
+    """Open-loop run on a voltage sequence held over each sample (zero-order hold).
+
+    Parameters
+    ----------
+    M : StandModel
+        Floats, or arrays of shape ``(B,)`` for ``B`` candidate sets at once.
+    x0 : array_like, shape (6,) or (B, 6)
+    volts : array_like, shape (n, 2) or (n, B, 2)
+        Voltage of each sample period, V.
+    dt : float
+        Sample period, s.
+    tau : float or array_like broadcastable to volts[0]
+        Disturbance torque (pitch, yaw), N m, constant.
+    substeps : int
+        RK4 steps per sample (step ``dt / substeps``).
+
+    Returns
+    -------
+    ndarray, shape (n + 1, 6) or (n + 1, B, 6)
+        The state at the start of each sample and after the last.
+    """
+    v = np.asarray(volts, dtype=float)
+    x = settle(M, np.asarray(x0, dtype=float), v[0], effects) if len(v) else np.asarray(x0, dtype=float)
+    out = np.empty((len(v) + 1,) + np.broadcast_shapes(x.shape, v.shape[1:-1] + (6,)))
+    out[0] = x
+    h = dt / substeps
+    for i in range(len(v)):
+        for _ in range(substeps):
+            x = rk4_step(M, x, v[i], tau, h, effects)
+        out[i + 1] = x
+    return out
