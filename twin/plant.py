@@ -45,6 +45,9 @@ class Measurement:
         True angular acceleration, rad/s^2, where the plant knows it.
     disturbance : ndarray, shape (2,), or None
         Generalized disturbance torque applied over the last period, N m, where known.
+    rotor_speeds : ndarray, shape (2,), or None
+        True (main, tail) rotor shaft speeds relative to the beam, rad/s, on a plant that has rotor
+        dynamics (a rotor-fidelity parameter set); None elsewhere.
     """
 
     t: float
@@ -54,6 +57,7 @@ class Measurement:
     volts: np.ndarray | None = None
     accel: np.ndarray | None = None
     disturbance: np.ndarray | None = None
+    rotor_speeds: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -182,6 +186,11 @@ class SimulatedPlant:
             raise UserError(
                 f"the control period {control_period:g} s is not a whole number of physics steps of {physics_dt:g} s."
             )
+        if params.fidelity == "rotor" and realism is not None and realism.rotor_tau_s > 0.0:
+            raise UserError(
+                f"realism rotor_tau_s = {realism.rotor_tau_s:g} s would lag the voltage of parameter set "
+                f"'{params.name}', whose rotors already have their own dynamics (rotor fidelity); set it to 0."
+            )
         self.params = params
         self.control_period = float(control_period)
         self.physics_dt = float(physics_dt)
@@ -217,7 +226,8 @@ class SimulatedPlant:
         self._set_state(x0)
         angles, rates = self._sensors.reset(x0[:2], x0[2:])
         accel = self._accel() if self.report_accel else None
-        return Measurement(0.0, angles, rates, x0.copy(), self._volts.copy(), accel, self._tau.copy())
+        return Measurement(0.0, angles, rates, x0.copy(), self._volts.copy(), accel, self._tau.copy(),
+                           self._rotor_speeds())
 
     def step(self, volts) -> Measurement:
         # The two voltages are checked and clamped as floats: numpy's per-call overhead on 2-vectors
@@ -246,7 +256,8 @@ class SimulatedPlant:
         self._tau = tau
         x = self._state()
         angles, rates = self._sensors.measure(x[:2], x[2:])
-        return Measurement(self.t, angles, rates, x, applied.copy(), self._accel() if self.report_accel else None, tau)
+        return Measurement(self.t, angles, rates, x, applied.copy(), self._accel() if self.report_accel else None, tau,
+                           self._rotor_speeds())
 
     def close(self) -> None:
         pass
@@ -269,4 +280,8 @@ class SimulatedPlant:
 
     def _accel(self) -> np.ndarray | None:
         """True angular acceleration at the current state under the last inputs, rad/s^2."""
+        return None
+
+    def _rotor_speeds(self) -> np.ndarray | None:
+        """True (main, tail) rotor speeds, rad/s, on a plant with rotor dynamics; None otherwise."""
         return None

@@ -37,6 +37,7 @@ candidate sets at once. :class:`Effects` switches single effects off so that the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Sequence
 
@@ -300,4 +301,81 @@ def simulate(M: StandModel, x0, volts, dt: float = 1e-3, tau=0.0, effects: Effec
         for _ in range(substeps):
             x = rk4_step(M, x, v[i], tau, h, effects)
         out[i + 1] = x
+    return out
+
+
+# -- scalar fast path: one state as Python floats ---------------------------------------------------
+# A plant advances one state at a time, where numpy's per-call overhead on 6-vectors costs ~30x the
+# arithmetic. These functions repeat derivative() formula for formula on floats (same operands, same
+# order); tests/test_rotor_equations.py holds them to the array code.
+
+def _clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+def _steady_scalar(M: StandModel, v: float, s: str, effects: Effects) -> float:
+    return float(steady_speed(M, v, "main" if s == "m" else "tail", effects))
+
+
+def derivative_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, ty: float,
+                      effects: Effects = ALL_ON, w_steady: tuple | None = None) -> tuple:
+    """:func:`derivative` for one state given as six floats and float inputs; returns six floats.
+
+    ``w_steady`` are the steady rotor speeds for ``(vm, vt)`` when ``effects.lag`` is off (computed once
+    per step by the caller).
+    """
+    th, _, thd, psd, wm, wt = x
+    s, c = math.sin(th), math.cos(th)
+    rho = M.l_cm * c + M.h_cm * s
+    drho = -M.l_cm * s + M.h_cm * c
+    a1 = M.Jp + M.m * (M.l_cm * M.l_cm + M.h_cm * M.h_cm)
+    b1 = M.Jy + M.m * rho * rho
+    if not effects.lag:
+        wm, wt = w_steady
+    if effects.square:
+        w2m, w2t = wm * abs(wm), wt * abs(wt)
+    else:
+        w2m, w2t = effects.linear_speed * wm, effects.linear_speed * wt
+    Fm = (M.kf_fwd_m if wm >= 0.0 else M.kf_rev_m) * w2m
+    Dm = (M.kd_fwd_m if wm >= 0.0 else M.kd_rev_m) * w2m
+    Ft = (M.kf_fwd_t if wt >= 0.0 else M.kf_rev_t) * w2t
+    Dt = (M.kd_fwd_t if wt >= 0.0 else M.kd_rev_t) * w2t
+    qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + tp + M.m * rho * drho * psd * psd
+    qy = M.r_y * c * Ft - M.Dy * psd + ty - 2.0 * M.m * rho * drho * thd * psd
+    dry = effects.dry_friction
+    if dry:
+        qp = qp - _clip(STICK_RATE * a1 * thd, -M.Cp, M.Cp)
+        qy = qy - _clip(STICK_RATE * b1 * psd, -M.Cy, M.Cy)
+    if effects.gyro:
+        qp = qp - M.J_m * M.spin_m * s * psd * wm
+        qy = qy + M.J_m * M.spin_m * s * thd * wm
+    if not effects.lag:
+        return thd, psd, (qp - M.spin_t * Dt) / a1, (qy - M.spin_m * c * Dm) / b1, 0.0, 0.0
+    Qm = M.k_m * _clip((vm - M.k_m * wm) / M.R_m, -M.i_max_m, M.i_max_m) - M.b_m * wm
+    Qt = M.k_t * _clip((vt - M.k_t * wt) / M.R_t, -M.i_max_t, M.i_max_t) - M.b_t * wt
+    if dry:
+        Qm = Qm - _clip(STICK_RATE * M.J_m * wm, -M.c_m, M.c_m)
+        Qt = Qt - _clip(STICK_RATE * M.J_t * wt, -M.c_t, M.c_t)
+    thdd = (qp - M.spin_t * Qt) / (a1 - M.J_t)
+    psdd = (qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd) / (b1 - M.J_m * c * c)
+    wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
+    wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
+    return thd, psd, thdd, psdd, wmd, wtd
+
+
+def rk4_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, ty: float, dt: float,
+               effects: Effects = ALL_ON) -> tuple:
+    """:func:`rk4_step` for one state as six floats; returns the new state as six floats."""
+    ws = None
+    if not effects.lag:
+        ws = (_steady_scalar(M, vm, "m", effects), _steady_scalar(M, vt, "t", effects))
+    h = 0.5 * dt
+    k1 = derivative_scalar(M, x, vm, vt, tp, ty, effects, ws)
+    k2 = derivative_scalar(M, tuple(a + h * b for a, b in zip(x, k1)), vm, vt, tp, ty, effects, ws)
+    k3 = derivative_scalar(M, tuple(a + h * b for a, b in zip(x, k2)), vm, vt, tp, ty, effects, ws)
+    k4 = derivative_scalar(M, tuple(a + dt * b for a, b in zip(x, k3)), vm, vt, tp, ty, effects, ws)
+    w = dt / 6.0
+    out = tuple(a + w * (p + 2.0 * q + 2.0 * r + u) for a, p, q, r, u in zip(x, k1, k2, k3, k4))
+    if ws is not None:
+        out = out[:4] + ws
     return out
