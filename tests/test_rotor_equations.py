@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from twin import params
+from twin.core import params
 from twin.core import rotor_equations as E
-from twin.errors import UserError
+from twin.core.errors import UserError
 
 
 @pytest.fixture(scope="module")

@@ -43,7 +43,7 @@ from typing import Sequence
 
 import numpy as np
 
-from twin.params import ParamSet
+from twin.core.params import ParamSet
 
 #: Soft-stick rate of dry friction, 1/s: MuJoCo's ``frictionloss`` constraint with ``solref_friction =
 #: (0.01, 1)`` and ``solimp_friction = (0.99, 0.99, ...)`` relaxes a stuck joint's velocity at
