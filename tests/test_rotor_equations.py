@@ -135,3 +135,32 @@ def test_effect_switches_change_the_motion(stand):
         assert np.abs(alt[-1, :4] - base[-1, :4]).max() > 1e-4, name
     nolag = E.simulate(M, np.zeros(6), V, effects=dataclasses.replace(E.ALL_ON, lag=False))
     assert nolag[-1, 4] == pytest.approx(float(E.steady_speed(M, 14.0, "main")))
+
+
+@pytest.mark.parametrize("effects", [E.ALL_ON, dataclasses.replace(E.ALL_ON, lag=False),
+                                     dataclasses.replace(E.ALL_ON, square=False, gyro=False)])
+def test_analytic_plant_equals_the_array_code(stand, effects):
+    """The plant's scalar RK4 gives the same bits as simulate(); rotor speeds are measured."""
+    from twin.plants.analytic import AnalyticPlant
+
+    plant = AnalyticPlant(stand, effects=effects)
+    plant.reset()
+    V = np.zeros((600, 2))
+    V[50:300] = (12.0, -4.0)
+    V[300:] = (-6.0, 9.0)
+    ms = [plant.step(v) for v in V]
+    ref = E.simulate(E.StandModel.of(stand), np.zeros(6), V, effects=effects)
+    got = np.array([np.r_[m.state, m.rotor_speeds] for m in ms])
+    assert np.array_equal(got, ref[1:])
+    acc = E.derivative(E.StandModel.of(stand), ref[-1], V[-1], effects=effects)[2:4]
+    np.testing.assert_allclose(ms[-1].accel, acc, rtol=1e-13, atol=1e-15)
+
+
+def test_analytic_plant_refuses_what_does_not_fit(stand):
+    from twin.plants.analytic import AnalyticPlant
+    from twin.plants.sensors import Realism
+
+    with pytest.raises(UserError, match="rotor_tau_s"):
+        AnalyticPlant(stand, realism=Realism(rotor_tau_s=0.05))
+    with pytest.raises(UserError, match="ideal fidelity"):
+        AnalyticPlant(params.load("paper"), effects=E.ALL_ON)
