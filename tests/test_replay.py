@@ -76,7 +76,7 @@ def test_replay_cli_on_shipped_data_writes_what_it_says(tmp_path):
     r = run_cli("replay", "real-aero:pitch_pulse", "--params", "quanser", "--plant", "analytic", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["plant"] == "analytic" and s["params"] == "quanser" and s["fidelity"] == "paper"
+    assert s["plant"] == "analytic" and s["params"] == "quanser" and s["fidelity"] == "ideal"
     assert set(s["errors"]) == {"pitch_rad", "pitch_rate_rad_s"} and s["samples"] == 3001
     with open(out / "replay.csv") as f:
         rows = list(csv.reader(f))

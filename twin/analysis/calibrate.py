@@ -109,21 +109,6 @@ def load_input(spec: str):
     return load_log(spec)
 
 
-# -- the batch of parameters -------------------------------------------------------------------------
-class BatchParams:
-    """The base set's fields as floats, the free ones as arrays (one value per rollout)."""
-
-    def __init__(self, base: ParamSet, names, values: np.ndarray):
-        for k, v in base.values().items():
-            setattr(self, k, v)
-        for attr in ("fidelity",):
-            if hasattr(base, attr):
-                setattr(self, attr, getattr(base, attr))
-        for i, k in enumerate(names):
-            setattr(self, k, values[..., i])
-        self.name = base.name
-
-
 # -- simulating every experiment at once ---------------------------------------------------------------
 class Simulator:
     """Open-loop simulation of many logs with many parameter vectors in one batch.
@@ -159,7 +144,7 @@ class Simulator:
         """Predictions for each log: column -> array (n_samples, n_points); ``values`` (n_points, n_free)."""
         values = np.atleast_2d(values)
         nb, E = values.shape[0], len(self.logs)
-        p = BatchParams(self.base, self.names, np.tile(values, (E, 1)))
+        p = self.adapter.batch(self.base, self.names, np.tile(values, (E, 1)))
         x = np.concatenate([np.repeat(self.adapter.initial_state(log, self.base)[None, :], nb, axis=0)
                             for log in self.logs])
         states = np.empty((self.n + 1,) + x.shape)
@@ -226,7 +211,8 @@ class Calibration:
 
     def parameter_rows(self) -> list[dict]:
         """One row per free parameter: name, base value, fitted value, std, 95 % interval."""
-        return [{"name": f.name, "base": float(getattr(self.base, f.name)), "value": float(v), "std": float(s),
+        flat = self.base.flat_values()
+        return [{"name": f.name, "base": flat[f.name], "value": float(v), "std": float(s),
                  "lower95": float(lo), "upper95": float(hi)}
                 for f, v, s, lo, hi in zip(self.free, self.value, self.std, self.lower95, self.upper95)]
 
@@ -237,7 +223,7 @@ def _steady_residuals(adapter, base, names, values, tables) -> np.ndarray:
     for tab in tables:
         parts, count = [], 0
         for motor, rows in tab.rows.items():
-            p = BatchParams(base, names, values[:, None, :])
+            p = adapter.batch(base, names, values[:, None, :])
             with np.errstate(all="ignore"):
                 omega, theta = adapter.steady(p, motor, rows[None, :, 0])
             theta = np.broadcast_to(theta, (values.shape[0], len(rows)))
@@ -331,15 +317,16 @@ def calibrate(base: ParamSet, fit_inputs: list, holdout: list, free: list | None
                 continue
             if f in known:
                 chosen.append(known[f])
-            elif f in base.values():
-                chosen.append(Free(f, 0.0, math.inf, max(abs(getattr(base, f)), 1e-6)))
+            elif f in base.flat_values():
+                chosen.append(Free(f, 0.0, math.inf, max(abs(base.flat_values()[f]), 1e-6)))
             else:
                 raise UserError(f"--free: '{f}' is not a parameter of set '{base.name}' (fidelity "
                                 f"{adapter.fidelity}); the adapter frees {', '.join(known)} by default.")
         free = chosen
     names = [f.name for f in free]
     scale = np.array([f.scale for f in free])
-    x0 = np.array([getattr(base, n) for n in names]) / scale
+    flat = base.flat_values()
+    x0 = np.array([flat[n] for n in names]) / scale
     lo = np.array([f.lower for f in free]) / scale
     hi = np.array([f.upper for f in free]) / scale
     x0 = np.clip(x0, lo + 1e-12 * np.maximum(1, abs(lo)), hi - 1e-12 * np.maximum(1, abs(hi)))
@@ -393,13 +380,13 @@ def calibrate(base: ParamSet, fit_inputs: list, holdout: list, free: list | None
     data = ", ".join([*(x.name for x in logs), *(t.name for t in tables)])
     held = ", ".join(x.name for x in holdout)
     sources = dict(base.sources)
-    for k in base.values():
+    for k in flat:
         if k not in names:
             sources[k] = f"held at the base set '{base.name}': {base.sources.get(k, '')}".rstrip(": ")
     for k, v, s in zip(names, value, std):
         sources[k] = (f"'aero-twin calibrate' (the command is in the description): fit by simulation error to "
                       f"{data} (held out: {held}); 95 % interval [{v - Z95 * s:.4g}, {v + Z95 * s:.4g}]")
-    fitted = base.replace(**{k: float(v) for k, v in zip(names, value)})
+    fitted = base.replace_flat({k: float(v) for k, v in zip(names, value)})
     fitted = dataclasses.replace(fitted, sources=sources)
     return Calibration(params=fitted, base=base, free=free, value=value, std=std, lower95=lower, upper95=upper,
                        correlation=corr, cost=float(sol.cost), initial_cost=initial_cost, iterations=int(sol.nfev),
@@ -465,7 +452,7 @@ def evaluate(cal: Calibration, plants=("analytic", "mujoco"), compare=("quanser"
     steady = []
     for tab in cal.tables:
         for motor, rows in tab.rows.items():
-            omega, theta = adapter.steady(cal.params, motor, rows[:, 0])
+            omega, theta = adapter.steady(adapter.batch(cal.params, [], np.zeros(0)), motor, rows[:, 0])
             for i, (v, w, th) in enumerate(rows):
                 steady.append({"table": tab.name, "motor": motor, "voltage_V": float(v),
                                "speed_measured": float(w), "pitch_measured": float(th),

@@ -30,13 +30,69 @@ from twin.core.reference import AxisSignal, Reference
 CONTROL_PERIOD_S = 1e-3
 UNITS = {"pitch_rad": "rad", "yaw_rad": "rad", "pitch_rate_rad_s": "rad/s", "yaw_rate_rad_s": "rad/s",
          "main_rotor_speed_rad_s": "rad/s", "tail_rotor_speed_rad_s": "rad/s"}
-#: Recording channels of the replayed state, in :data:`STATE_COLUMNS` order (rotor speeds where the plant has them).
-CHANNELS = ("theta", "psi", "theta_dot", "psi_dot", "omega_main", "omega_tail")
+#: Recording channels of the body's state, in :data:`STATE_COLUMNS` order (rotor speeds come from the plant).
+CHANNELS = ("theta", "psi", "theta_dot", "psi_dot")
 
 
-def fidelity_of(p: ParamSet) -> str:
-    """The model fidelity a set asks for: its own word if it has one, else ``paper`` (thrust K V, instantly)."""
-    return str(getattr(p, "fidelity", "paper"))
+class RotorSpeedTap:
+    """A plant passed through unchanged, keeping the rotor speeds of every measurement it returns.
+
+    The loop's recording has the body's state only; a plant with rotor dynamics reports the rotor
+    speeds in :attr:`twin.core.measurement.Measurement.rotor_speeds`, which this keeps per step (and
+    whose presence says which fidelity actually ran). ``initial_rotor_speeds`` (rad/s), if given, are
+    set after each reset on a plant that can take them.
+    """
+
+    def __init__(self, plant, initial_rotor_speeds=None):
+        self.plant = plant
+        self.control_period = plant.control_period
+        self.v_max = plant.v_max
+        self.name = getattr(plant, "name", type(plant).__name__)
+        self.initial = initial_rotor_speeds
+        self.speeds: list = []
+
+    @property
+    def report_accel(self):
+        return getattr(self.plant, "report_accel", True)
+
+    @report_accel.setter
+    def report_accel(self, value):
+        if hasattr(self.plant, "report_accel"):
+            self.plant.report_accel = value
+
+    def reset(self, initial_state=None):
+        m = self.plant.reset(initial_state)
+        if self.initial is not None and m.rotor_speeds is not None and hasattr(self.plant, "set_rotor_speeds"):
+            self.plant.set_rotor_speeds(self.initial)
+            m.rotor_speeds = np.asarray(self.initial, dtype=float).copy()
+        self.speeds = [m.rotor_speeds]
+        return m
+
+    def step(self, volts):
+        m = self.plant.step(volts)
+        self.speeds.append(m.rotor_speeds)
+        return m
+
+    def close(self):
+        self.plant.close()
+
+    @property
+    def has_rotors(self) -> bool:
+        return bool(self.speeds) and self.speeds[0] is not None
+
+
+def initial_rotor_speeds(log: RealLog, params: ParamSet):
+    """Rotor speeds to start a replay from, rad/s: the log's if measured; for a rotor-fidelity set
+    otherwise the steady speeds for the first sample's voltages (the rotors had time to settle, as
+    every shipped log starts at rest at 0 V); None for an ideal set."""
+    measured = log.initial_rotor_speeds()
+    if measured is not None or params.fidelity != "rotor":
+        return measured
+    from twin.core import rotor_equations
+    M = rotor_equations.StandModel.of(params)
+    v = np.clip(log.volts[0], -params.v_max, params.v_max)
+    return np.array([float(rotor_equations.steady_speed(M, v[0], "main")),
+                     float(rotor_equations.steady_speed(M, v[1], "tail"))])
 
 
 @dataclass
@@ -83,7 +139,8 @@ def errors(t, predicted: dict, log: RealLog) -> dict:
     return out
 
 
-def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None) -> ReplayResult:
+def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None, plant_object=None,
+           label: str | None = None) -> ReplayResult:
     """Run the twin open loop on ``log``'s voltages from its first state.
 
     Parameters
@@ -94,6 +151,11 @@ def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None)
     plant : {'mujoco', 'analytic'}
     progress : callable, optional
         Fraction done, as :func:`twin.sim.loop.run_loop` calls it.
+    plant_object : Plant, optional
+        A plant built by the caller (e.g. an analytic plant with effects switched off) instead of
+        ``make_plant(plant, params)``; ``plant`` is then only its name.
+    label : str, optional
+        What the record calls the model (default: the plant's name).
 
     Raises
     ------
@@ -103,7 +165,8 @@ def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None)
     if log.duration < CONTROL_PERIOD_S:
         raise UserError(f"{log.source}: spans {log.duration:g} s, less than the twin's control period "
                         f"({CONTROL_PERIOD_S:g} s).")
-    twin = make_plant(plant, params, control_period=CONTROL_PERIOD_S)
+    twin = RotorSpeedTap(make_plant(plant, params, control_period=CONTROL_PERIOD_S) if plant_object is None
+                         else plant_object, initial_rotor_speeds(log, params))
     x0 = log.initial_state()
     controller = OpenLoopController(LoggedVoltages(log.t, log.volts, log.source))
     n = int(math.floor(log.duration / CONTROL_PERIOD_S + 1e-9)) + 1
@@ -112,13 +175,22 @@ def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None)
     rec = result.recording
     rel = log.t - log.t[0]
     predicted = {}
-    for col, ch in zip(STATE_COLUMNS, CHANNELS):
-        predicted[col] = np.interp(rel, rec.t, rec[ch]) if ch in rec else np.full(len(rel), np.nan)
+    for col, ch in zip(STATE_COLUMNS[:4], CHANNELS[:4]):
+        predicted[col] = np.interp(rel, rec.t, rec[ch])
+    if twin.has_rotors:
+        speeds = np.array(twin.speeds[:len(rec.t)])
+        for j, col in enumerate(STATE_COLUMNS[4:]):
+            predicted[col] = np.interp(rel, rec.t, speeds[:, j])
+    else:
+        for col in STATE_COLUMNS[4:]:
+            predicted[col] = np.full(len(rel), np.nan)
+    ran = "rotor" if twin.has_rotors else "ideal"
     clipped = int(np.sum(np.abs(log.volts) > twin.v_max))
     record = {
         "log": log.source, "experiment": log.name, "description": log.description,
         "window_s": [float(log.t[0]), float(log.t[-1])], "samples": int(len(log.t)),
-        "plant": getattr(twin, "name", plant), "params": params.name, "fidelity": fidelity_of(params),
+        "plant": twin.name, "params": params.name, "fidelity": ran,
+        "model": label or twin.name,
         "loop_engine": rec.meta.get("loop_engine"), "control_period_s": CONTROL_PERIOD_S,
         "initial_state": dict(zip(STATE_COLUMNS[:4], map(float, x0))),
         "voltages": log.voltage_kind + (f"; {clipped} sample values beyond ±{twin.v_max:g} V clipped by the plant"
@@ -126,6 +198,12 @@ def replay(log: RealLog, params: ParamSet, plant: str = "mujoco", progress=None)
         "measured_columns": [c for c in STATE_COLUMNS if c in log.measured],
         "wall_time_s": result.wall_time_s,
     }
+    if ran != params.fidelity:
+        record["note"] = (f"parameter set '{params.name}' is of {params.fidelity} fidelity, but the {twin.name} plant "
+                          f"ran the {ran} model (it has no {params.fidelity}-fidelity model yet)")
+    effects = getattr(twin.plant, "effects", None)
+    if effects is not None:
+        record["effects"] = {k: getattr(effects, k) for k in ("lag", "square", "dry_friction", "gyro")}
     twin.close()
     return ReplayResult(log, log.t.copy(), predicted, errors(log.t, predicted, log), record)
 

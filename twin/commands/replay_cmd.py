@@ -62,12 +62,14 @@ def main(args) -> int:
     summary = res.summary()
     from twin.present.realstand_plots import overlay
     fig = overlay(log, {f"{summary['plant']} / {p.name}": res.predicted}, out / "replay.png",
-                  f"{log.name}: {summary['plant']} twin, '{p.name}' ({summary['fidelity']}), open loop")
+                  f"{log.name}: {summary['plant']} twin, '{p.name}' ({summary['fidelity']} fidelity), open loop")
     summary["figures"] = [fig.name]
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     parts = [f"{c} RMS {e['rms']:.3g} {e['unit']} (max {e['max']:.3g})" for c, e in res.errors.items()
              if e["rms"] is not None]
     print(f"replayed {log.name} ({summary['samples']} samples, {log.duration:.1f} s) on {summary['plant']} with "
           f"'{p.name}': " + "; ".join(parts))
+    if "note" in summary:
+        print(f"aero-twin: warning: {summary['note']}", file=sys.stderr)
     print(f"wrote {out / 'replay.csv'}, {out / 'summary.json'}, {out / fig.name}", file=sys.stdout)
     return 0
