@@ -37,6 +37,11 @@ def register(sub) -> None:
                    help="seconds of each closed-loop case (default: the scenario's, 60 s)")
     p.add_argument("--controller", default="learning", choices=CONTROLLERS,
                    help="controller of the closed-loop cases (default: %(default)s)")
+    p.add_argument("--real-stand", default="all", metavar="LIST",
+                   help="shipped real-AERO experiments to replay on the paper, Quanser, stand-model and MuJoCo twins, "
+                        "comma-separated, 'all' or 'none' (default: %(default)s; section 'The real stand')")
+    p.add_argument("--stand-params", default="real-aero", metavar="NAME|FILE",
+                   help="the calibrated stand set of the real-stand section (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
 
@@ -50,6 +55,7 @@ def main(args) -> int:
     cases = () if args.cases.strip().lower() == "none" else tuple(c.strip() for c in args.cases.split(",") if c.strip())
     for c in cases:
         scenarios.load(c)  # refuses an unknown scenario before any work
+    _stand_experiments(args)  # and an unknown real experiment
     from twin.analysis import validate
 
     say = None if args.quiet else (lambda text: print(f"validate: {text}", file=sys.stderr, flush=True))
@@ -59,6 +65,11 @@ def main(args) -> int:
         v = validate.validate(n=args.samples, seed=args.seed, profile_duration=args.profile_duration, cases=cases,
                               case_duration=args.case_duration, controller=args.controller, progress=say)
     doc = validate.write_report(v, out)
+    real = _real_stand(args, out, say)
+    if real is not None:
+        import json
+        doc["real_stand"] = real
+        (out / "report.json").write_text(json.dumps(doc, indent=2) + "\n")
     inst = doc["instantaneous"]
     failed = [c["name"] for c in doc["checks"] if not c["pass"]]
     print(f"validation {'PASS' if doc['pass'] else 'FAIL'}: {len(doc['checks']) - len(failed)} of "
@@ -68,3 +79,31 @@ def main(args) -> int:
         print("failed: " + ", ".join(failed))
     print(f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(doc['figures'])} figures in {out}")
     return 0 if doc["pass"] else 1
+
+
+def _stand_experiments(args):
+    """The real experiments asked for (None for none); refuses an unknown name."""
+    from twin.io.reallogs import shipped
+    spec = args.real_stand.strip().lower()
+    if spec == "none":
+        return None
+    if spec == "all":
+        return shipped.names()
+    names = [n.strip() for n in args.real_stand.split(",") if n.strip()]
+    for n in names:
+        shipped.experiment(n)
+    return names
+
+
+def _real_stand(args, out, say):
+    """Run and write the real-stand section; appends it to report.md. Returns its JSON, or None."""
+    names = _stand_experiments(args)
+    if names is None:
+        return None
+    from twin.analysis import realstand
+    from twin.present.realstand_report import write
+    res = realstand.run(names, args.stand_params, progress=say)
+    doc, md = write(res, out)
+    with open(out / "report.md", "a") as f:
+        f.write("\n" + md)
+    return doc
