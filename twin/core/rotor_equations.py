@@ -25,10 +25,12 @@ gyroscopic coupling of the spinning rotors; ``- sigma Q`` is the reaction torque
 beam (including what accelerates the rotor). The body inertias ``Jp, Jy`` are those of beam and rotors
 together (rotors locked), as a parameter set gives them; the model adds only what spinning changes.
 
-Dry friction ``fC(C, v) = clip(beta M v, -C, C)``: Coulomb friction ``C`` while slipping, and while
-(nearly) stuck the soft stick of MuJoCo's ``frictionloss`` constraint with the solver settings the
-rotor twin uses (:data:`STICK_RATE` ``beta = d B``, ``M`` the axis' inertia), so the analytic model and
-the MuJoCo twin stop the same way.
+Dry friction is the law of MuJoCo's ``frictionloss`` constraint with the solver settings the rotor twin
+uses (:data:`FRICTION_TIMECONST`, :data:`FRICTION_IMPEDANCE`), so that the analytic model and the MuJoCo
+twin stick and slip alike: on pitch and yaw, with ``N`` every other torque on the axis and ``M`` its
+effective inertia, ``fC = clip(d (N + M B v), -C, C)`` (Coulomb friction ``C`` while slipping; while
+stuck it cancels the fraction ``d`` of ``N`` and relaxes the velocity at ``d B`` per second). The
+rotors, which only stick at rest, use the plain soft stick ``clip(d B J omega, -c, c)``.
 
 Every function broadcasts: a :class:`StandModel` may hold numpy arrays (one entry per parameter set,
 :meth:`StandModel.stack`) and ``x`` a batch ``(..., 6)``, which is how calibration simulates many
@@ -45,12 +47,15 @@ import numpy as np
 
 from twin.core.params import ParamSet
 
-#: Soft-stick rate of dry friction, 1/s: MuJoCo's ``frictionloss`` constraint with ``solref_friction =
-#: (0.01, 1)`` and ``solimp_friction = (0.99, 0.99, ...)`` relaxes a stuck joint's velocity at
-#: ``d B = 0.99 * 2 / (0.99 * 0.01) = 200`` per second (MuJoCo's reference acceleration ``-B v`` with
-#: ``B = 2 / (d_max timeconst)``, impedance ``d``). The rotor twin sets those solver values
-#: (twin.plants.rotor_model.FRICTION_SOLREF, FRICTION_SOLIMP), the analytic model uses this rate.
-STICK_RATE = 200.0
+#: MuJoCo's friction solver settings in the rotor twin: ``solref_friction = (FRICTION_TIMECONST, 1)``,
+#: ``solimp_friction = (FRICTION_IMPEDANCE, FRICTION_IMPEDANCE, ...)`` (twin.plants.rotor_model). The
+#: default impedance 0.9 would let a stuck beam creep under 10 % of the torque on it; 0.99 leaves 1 %.
+FRICTION_TIMECONST = 0.01
+FRICTION_IMPEDANCE = 0.99
+#: MuJoCo's reference-acceleration gain of a friction constraint, ``B = 2 / (d_max timeconst)``, 1/s.
+FRICTION_B = 2.0 / (FRICTION_IMPEDANCE * FRICTION_TIMECONST)
+#: Soft-stick rate ``d B``, 1/s (200 /s).
+STICK_RATE = FRICTION_IMPEDANCE * FRICTION_B
 
 #: The state's components, in order.
 STATE = ("theta", "psi", "theta_dot", "psi_dot", "omega_main", "omega_tail")
@@ -155,8 +160,13 @@ _ROTOR = ("R", "k", "i_max", "J", "b", "c", "kf_fwd", "kf_rev", "kd_fwd", "kd_re
 
 
 def _dry(C, rate_inertia, v):
-    """Dry friction torque opposing ``v``: ``clip(beta M v, -C, C)`` (module docstring), N m."""
+    """Rotor dry friction opposing ``v``: ``clip(d B J v, -C, C)`` (module docstring), N m."""
     return np.minimum(np.maximum(STICK_RATE * rate_inertia * v, -C), C)
+
+
+def _dry_axis(C, N, Meff, v):
+    """Body-axis dry friction (MuJoCo's frictionloss law, module docstring): torque opposing motion, N m."""
+    return np.minimum(np.maximum(FRICTION_IMPEDANCE * (N + Meff * FRICTION_B * v), -C), C)
 
 
 def motor_torque(k, R, i_max, volts, omega):
@@ -223,26 +233,28 @@ def derivative(M: StandModel, x, volts, tau=0.0, effects: Effects = ALL_ON):
     # body torques without the rotors' reaction
     qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + t[..., 0] + M.m * rho * drho * psd * psd
     qy = M.r_y * c * Ft - M.Dy * psd + t[..., 1] - 2.0 * M.m * rho * drho * thd * psd
-    if dry:
-        qp = qp - _dry(M.Cp, a1, thd)
-        qy = qy - _dry(M.Cy, b1, psd)
     if effects.gyro:
         qp = qp - M.J_m * M.spin_m * s * psd * wm
         qy = qy + M.J_m * M.spin_m * s * thd * wm
     zero = np.zeros_like(th * wm)
     if not effects.lag:
         # rotors at their steady speed: the beam feels the steady reaction, the drag torque
-        thdd = (qp - M.spin_t * Dt) / a1
-        psdd = (qy - M.spin_m * c * Dm) / b1
-        return np.stack([thd + zero, psd + zero, thdd + zero, psdd + zero, zero, zero], axis=-1)
+        Np, Ny = qp - M.spin_t * Dt, qy - M.spin_m * c * Dm
+        if dry:
+            Np, Ny = Np - _dry_axis(M.Cp, Np, a1, thd), Ny - _dry_axis(M.Cy, Ny, b1, psd)
+        return np.stack([thd + zero, psd + zero, Np / a1 + zero, Ny / b1 + zero, zero, zero], axis=-1)
     # shaft torques between beam and rotor: motor minus bearing friction
     Qm = motor_torque(M.k_m, M.R_m, M.i_max_m, v[..., 0], wm) - M.b_m * wm
     Qt = motor_torque(M.k_t, M.R_t, M.i_max_t, v[..., 1], wt) - M.b_t * wt
     if dry:
         Qm = Qm - _dry(M.c_m, M.J_m, wm)
         Qt = Qt - _dry(M.c_t, M.J_t, wt)
-    thdd = (qp - M.spin_t * Qt) / (a1 - M.J_t)
-    psdd = (qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd) / (b1 - M.J_m * c * c)
+    Mp, My = a1 - M.J_t, b1 - M.J_m * c * c
+    Np = qp - M.spin_t * Qt
+    Ny = qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd
+    if dry:
+        Np, Ny = Np - _dry_axis(M.Cp, Np, Mp, thd), Ny - _dry_axis(M.Cy, Ny, My, psd)
+    thdd, psdd = Np / Mp, Ny / My
     wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
     wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
     return np.stack([thd + zero, psd + zero, thdd + zero, psdd + zero, wmd, wtd], axis=-1)
@@ -317,6 +329,15 @@ def _steady_scalar(M: StandModel, v: float, s: str, effects: Effects) -> float:
     return float(steady_speed(M, v, "main" if s == "m" else "tail", effects))
 
 
+def air_scalar(kf_fwd: float, kf_rev: float, kd_fwd: float, kd_rev: float, omega: float,
+               effects: Effects = ALL_ON) -> tuple[float, float]:
+    """:func:`air` for one rotor speed as a float: (thrust N, drag torque N m)."""
+    w2 = omega * abs(omega) if effects.square else effects.linear_speed * omega
+    if omega >= 0.0:
+        return kf_fwd * w2, kd_fwd * w2
+    return kf_rev * w2, kd_rev * w2
+
+
 def derivative_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, ty: float,
                       effects: Effects = ALL_ON, w_steady: tuple | None = None) -> tuple:
     """:func:`derivative` for one state given as six floats and float inputs; returns six floats.
@@ -332,32 +353,32 @@ def derivative_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, 
     b1 = M.Jy + M.m * rho * rho
     if not effects.lag:
         wm, wt = w_steady
-    if effects.square:
-        w2m, w2t = wm * abs(wm), wt * abs(wt)
-    else:
-        w2m, w2t = effects.linear_speed * wm, effects.linear_speed * wt
-    Fm = (M.kf_fwd_m if wm >= 0.0 else M.kf_rev_m) * w2m
-    Dm = (M.kd_fwd_m if wm >= 0.0 else M.kd_rev_m) * w2m
-    Ft = (M.kf_fwd_t if wt >= 0.0 else M.kf_rev_t) * w2t
-    Dt = (M.kd_fwd_t if wt >= 0.0 else M.kd_rev_t) * w2t
+    Fm, Dm = air_scalar(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, wm, effects)
+    Ft, Dt = air_scalar(M.kf_fwd_t, M.kf_rev_t, M.kd_fwd_t, M.kd_rev_t, wt, effects)
     qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + tp + M.m * rho * drho * psd * psd
     qy = M.r_y * c * Ft - M.Dy * psd + ty - 2.0 * M.m * rho * drho * thd * psd
     dry = effects.dry_friction
-    if dry:
-        qp = qp - _clip(STICK_RATE * a1 * thd, -M.Cp, M.Cp)
-        qy = qy - _clip(STICK_RATE * b1 * psd, -M.Cy, M.Cy)
     if effects.gyro:
         qp = qp - M.J_m * M.spin_m * s * psd * wm
         qy = qy + M.J_m * M.spin_m * s * thd * wm
     if not effects.lag:
-        return thd, psd, (qp - M.spin_t * Dt) / a1, (qy - M.spin_m * c * Dm) / b1, 0.0, 0.0
+        Np, Ny = qp - M.spin_t * Dt, qy - M.spin_m * c * Dm
+        if dry:
+            Np = Np - _clip(FRICTION_IMPEDANCE * (Np + a1 * FRICTION_B * thd), -M.Cp, M.Cp)
+            Ny = Ny - _clip(FRICTION_IMPEDANCE * (Ny + b1 * FRICTION_B * psd), -M.Cy, M.Cy)
+        return thd, psd, Np / a1, Ny / b1, 0.0, 0.0
     Qm = M.k_m * _clip((vm - M.k_m * wm) / M.R_m, -M.i_max_m, M.i_max_m) - M.b_m * wm
     Qt = M.k_t * _clip((vt - M.k_t * wt) / M.R_t, -M.i_max_t, M.i_max_t) - M.b_t * wt
     if dry:
         Qm = Qm - _clip(STICK_RATE * M.J_m * wm, -M.c_m, M.c_m)
         Qt = Qt - _clip(STICK_RATE * M.J_t * wt, -M.c_t, M.c_t)
-    thdd = (qp - M.spin_t * Qt) / (a1 - M.J_t)
-    psdd = (qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd) / (b1 - M.J_m * c * c)
+    Mp, My = a1 - M.J_t, b1 - M.J_m * c * c
+    Np = qp - M.spin_t * Qt
+    Ny = qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd
+    if dry:
+        Np = Np - _clip(FRICTION_IMPEDANCE * (Np + Mp * FRICTION_B * thd), -M.Cp, M.Cp)
+        Ny = Ny - _clip(FRICTION_IMPEDANCE * (Ny + My * FRICTION_B * psd), -M.Cy, M.Cy)
+    thdd, psdd = Np / Mp, Ny / My
     wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
     wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
     return thd, psd, thdd, psdd, wmd, wtd

@@ -28,6 +28,7 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
 from twin.plants.base import SimulatedPlant
+from twin.plants.rotor_model import air_controls, midstep_speed
 
 #: Names of the elements of models/aero.xml that a parameter set changes.
 PITCH_JOINT, YAW_JOINT = "pitch", "yaw"
@@ -155,6 +156,11 @@ def apply_params(spec: mujoco.MjSpec, p: ParamSet, physics_dt: float = 1e-3) -> 
     key.qvel = [0.0, 0.0]
     key.ctrl = trim_volts(p).tolist()
 
+    if p.fidelity == "rotor":
+        from twin.plants.rotor_model import attach_rotors
+
+        attach_rotors(spec, p, i_side)
+
 
 def _set_linear(joint, attribute: str, value: float) -> None:
     """Set a joint's linear damping or stiffness coefficient, the higher-order ones to zero.
@@ -225,6 +231,7 @@ _APPLIED_ATTRIBUTES = {
     ("joint", "damping"): "damping", ("joint", "stiffness"): "stiffness", ("joint", "springref"): "springref",
     ("frame", "pos"): "pos",
     ("general", "gear"): "gear", ("general", "ctrlrange"): "ctrlrange",
+    ("dcmotor", "ctrlrange"): "ctrlrange",
     ("motor", "gear"): "gear", ("motor", "ctrlrange"): "ctrlrange",
     ("key", "qpos"): "qpos", ("key", "qvel"): "qvel", ("key", "ctrl"): "ctrl",
     ("option", "timestep"): "timestep", ("option", "gravity"): "gravity",
@@ -310,6 +317,9 @@ class MujocoPlant(SimulatedPlant):
     Voltage clamping, the disturbance, rotor lag and sensors are those of
     :class:`~twin.plants.base.SimulatedPlant`; this class only advances MuJoCo. Voltages go to the
     actuators ``pitch_rotor`` and ``yaw_rotor``; a disturbance torque goes to ``qfrc_applied``.
+    With a rotor-fidelity set the model is the stand twin (:mod:`twin.plants.rotor_model`): voltages go
+    to the DC motors ``main_motor`` and ``tail_motor``, the rotors start at rest, and before every
+    physics step the plant sets the air's thrust and drag from the rotor speeds.
     ``model`` is :func:`dynamics_model` (no geoms, meshes or sensors: nothing to render; use
     :func:`build_model` for that).
 
@@ -339,6 +349,14 @@ class MujocoPlant(SimulatedPlant):
         self._no_warnings = bytes(self._warnings.nbytes)
         ml2 = params.m * params.l_cm ** 2     # the analytic inertias (see _accel_to_torque)
         self._ml2, self._a1, self._jy = ml2, params.Jp + ml2, params.Jy
+        self.rotors = None
+        if params.fidelity == "rotor":
+            from twin.plants.rotor_model import RotorMap, air_coefficients
+
+            self._wprev = None
+            self.rotors = RotorMap.of(self.model)
+            self._air = air_coefficients(params)
+            self._a1 = params.Jp + params.m * (params.l_cm ** 2 + params.h_cm ** 2)
         # The hot path works on plain ints and cached array views: fancy indexing with the AxisMap
         # arrays and MjData's attribute lookups cost more than the 2-dof physics between them.
         self._iq = (int(self.axes.qpos[0]), int(self.axes.qpos[1]))
@@ -378,15 +396,67 @@ class MujocoPlant(SimulatedPlant):
         mujoco.mj_resetData(m, d)
         d.qpos[self.axes.qpos] = x0[:2]
         d.qvel[self.axes.dof] = x0[2:]
+        if self.rotors is not None:
+            self._wprev = None
+            self._set_air()
         mujoco.mj_forward(m, d)
         self._check("resetting")
 
+    def set_rotor_speeds(self, omega) -> None:
+        """Set the (main, tail) rotor speeds, rad/s, after :meth:`reset` (a replay from a logged state)."""
+        if self.rotors is None:
+            raise UserError(f"parameter set '{self.params.name}' has no rotors to set (ideal fidelity).")
+        wm, wt = np.asarray(omega, dtype=float).reshape(2).tolist()
+        self._qvel[self.rotors.dof[0]] = wm
+        self._qvel[self.rotors.dof[1]] = wt
+        self._wprev = None
+        self._set_air()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _rotor_speeds(self):
+        if self.rotors is None:
+            return None
+        v = self._qvel
+        return np.array((v[self.rotors.dof[0]], v[self.rotors.dof[1]]))
+
+    def _set_air(self) -> None:
+        """Thrust and drag controls for the next physics step (held over it), from the rotor speeds.
+
+        Evaluated at the speed extrapolated to the middle of the step from the last two,
+        ``omega + (omega - omega_prev)/2`` (:func:`twin.plants.rotor_model.midstep_speed`): second order
+        in the step where holding the speed at the step's start would be first order.
+        """
+        r, v, ctrl = self.rotors, self._qvel, self._ctrl
+        prev = self._wprev
+        now = (v[r.dof[0]], v[r.dof[1]])
+        for i in (0, 1):
+            f, d = air_controls(self._air[i], midstep_speed(now[i], None if prev is None else prev[i]))
+            ctrl[r.thrust[i]] = f
+            ctrl[r.drag[i]] = d
+        self._wprev = now
+
     def _advance(self, volts, tau, n_steps):
+        if self.rotors is not None:
+            self._advance_rotors(volts, tau, n_steps)
+            return
         self._ctrl[:] = volts  # actuator order is (pitch_rotor, yaw_rotor) = (V_p, V_y)
         tp, ty = tau.tolist()
         self._qfrc[self._iv[0]] = tp
         self._qfrc[self._iv[1]] = ty
         mujoco.mj_step(self.model, self.data, n_steps)
+        self._check("stepping")
+
+    def _advance_rotors(self, volts, tau, n_steps):
+        r, ctrl = self.rotors, self._ctrl
+        vm, vt = volts.tolist()
+        ctrl[r.motor[0]] = vm
+        ctrl[r.motor[1]] = vt
+        tp, ty = tau.tolist()
+        self._qfrc[self._iv[0]] = tp
+        self._qfrc[self._iv[1]] = ty
+        for _ in range(n_steps):
+            mujoco.mj_step(self.model, self.data)
+            self._set_air()  # for the next step (and for _accel's forward pass)
         self._check("stepping")
 
     def _state(self):
@@ -404,7 +474,12 @@ class MujocoPlant(SimulatedPlant):
         # needs no forward pass: after mj_step with RK4, qM is from an intermediate stage, and a
         # forward pass per step only for this would cost what skipping _accel saves.
         a0, a1 = np.asarray(acc, dtype=float).tolist()
-        c = math.cos(self._qpos[self._iq[0]])
+        th = self._qpos[self._iq[0]]
+        c = math.cos(th)
+        if self.rotors is not None:  # the stand model's body, centre of mass h_cm below the axis
+            p = self.params
+            rho = p.l_cm * c + p.h_cm * math.sin(th)
+            return np.array((self._a1 * a0, (self._jy + p.m * rho * rho) * a1))
         return np.array((self._a1 * a0, (self._jy + self._ml2 * c * c) * a1))
 
     def _accel(self):
