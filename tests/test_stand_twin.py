@@ -1,0 +1,148 @@
+"""The stand twin in MuJoCo (models/rotor.xml attached to models/aero.xml) against the analytic stand model.
+
+The analytic model (twin.core.rotor_equations) and the MuJoCo twin are written independently: the
+equations by hand from the Lagrangian, the twin as bodies, hinges and actuators whose coupling MuJoCo
+computes. Their agreement is what says that the reaction torques and the gyroscopic coupling come out
+of MuJoCo's dynamics as the equations say.
+"""
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from twin.core import params
+from twin.core import rotor_equations as E
+from twin.plants import mujoco_plant as mp
+from twin.plants.analytic import AnalyticPlant
+from twin.plants.mujoco_plant import MujocoPlant
+from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, midstep_speed
+
+
+@pytest.fixture(scope="module")
+def stand():
+    return params.load("real-aero")
+
+
+def _run(plant, volts):
+    plant.report_accel = False
+    plant.reset()
+    return np.array([np.r_[m.state, m.rotor_speeds] for m in map(plant.step, volts)])
+
+
+def _steps(n=5000):
+    V = np.zeros((n, 2))
+    V[500:4000, 0] = 12.0
+    V[2000:, 1] = -8.0
+    return V
+
+
+def test_mujoco_stand_twin_agrees_with_the_analytic_model(stand):
+    """5 s of voltage steps on both rotors: measured agreement 1e-6 rad pitch, 6e-6 rad yaw, 2e-3 rad/s
+    rotor speed (the air forces held over each 1 ms step, at the mid-step speed)."""
+    V = _steps()
+    a = _run(AnalyticPlant(stand), V)
+    m = _run(MujocoPlant(stand), V)
+    err = np.abs(a - m).max(axis=0)
+    assert err[0] < 1e-5 and err[1] < 5e-5, err
+    assert err[2] < 3e-5 and err[3] < 3e-5, err
+    assert err[4:].max() < 1e-2, err
+    assert np.abs(a[:, 1]).max() > 1.0 and a[:, 4].max() > 150  # the run does move
+
+
+def test_reaction_and_gyroscopic_coupling_come_out_of_mujoco(stand):
+    """The twin follows the analytic model with gyroscopic coupling and rotor-acceleration reaction, not
+    the model without them: those terms are in MuJoCo's dynamics, nobody wrote them into the twin."""
+    V = np.zeros((3000, 2))
+    V[:, 0] = 16.0          # main rotor fast: yaw turns by the drag reaction, pitch up
+    V[1000:2000, 1] = 20.0  # tail pulse: pitch reaction while the tail rotor accelerates
+    m = _run(MujocoPlant(stand), V)
+    full = _run(AnalyticPlant(stand), V)
+    agree = np.abs(m - full)[:, :4].max()
+    for off in (dataclasses.replace(E.ALL_ON, gyro=False), dataclasses.replace(E.ALL_ON, lag=False)):
+        other = _run(AnalyticPlant(stand, effects=off), V)
+        assert np.abs(m - other)[:, :4].max() > 100 * agree
+
+
+def test_mass_matrix_is_the_analytic_one(stand):
+    """MuJoCo's 4x4 mass matrix (yaw, pitch, main spin, tail spin) at random pitch angles against the
+    Lagrangian of docs/stand-model.md: body plus locked rotors keep the set's inertias."""
+    model = mp.dynamics_model(stand)
+    data = mujoco.MjData(model)
+    ax, rm = mp.AxisMap.of(model), RotorMap.of(model)
+    rng = np.random.default_rng(3)
+    M = E.StandModel.of(stand)
+    for th in rng.uniform(-1.0, 1.0, 5):
+        data.qpos[ax.qpos[0]] = th
+        mujoco.mj_forward(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full)
+        idx = [ax.dof[0], ax.dof[1], rm.dof[0], rm.dof[1]]
+        got = full[np.ix_(idx, idx)]
+        rho = M.l_cm * np.cos(th) + M.h_cm * np.sin(th)
+        a1 = M.Jp + M.m * (M.l_cm ** 2 + M.h_cm ** 2)
+        b1 = M.Jy + M.m * rho * rho
+        want = np.array([[a1, 0, 0, M.spin_t * M.J_t],
+                         [0, b1, M.spin_m * M.J_m * np.cos(th), 0],
+                         [0, M.spin_m * M.J_m * np.cos(th), M.J_m, 0],
+                         [M.spin_t * M.J_t, 0, 0, M.J_t]])
+        np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-12)
+
+
+def test_dry_friction_holds_the_yaw(stand):
+    """A yaw spin coasts down linearly (Coulomb, the yaw_pulse experiment) and stops; in the twin as in
+    the analytic model, within 1e-5 rad."""
+    for plant in (MujocoPlant(stand), AnalyticPlant(stand)):
+        plant.report_accel = False
+        plant.reset([0.0, 0.0, 0.0, 0.6])
+        rates = np.array([plant.step([0.0, 0.0]).state[3] for _ in range(4000)])
+        decel = (rates[200] - rates[1200]) / 1.0
+        assert decel == pytest.approx(stand.Cy / stand.Jy, rel=0.02)
+        assert abs(rates[-1]) < 1e-4
+    a = _run(AnalyticPlant(stand), np.zeros((10, 2)))
+    assert np.abs(a).max() < 1e-12  # at rest, nothing creeps
+
+
+def _electrical_run(stand, dt, electrical, volts, period=1e-3):
+    """The stand twin stepped at ``dt`` with the motors' inductance (MuJoCo's dcmotor current state) or
+    the quasi-static current, the same air-force update as MujocoPlant."""
+    spec = mp.load_spec(stand, dt)
+    if electrical:
+        for w in ("main", "tail"):
+            r = stand.rotor(w)
+            spec.actuator(f"{w}_motor").set_to_dcmotor(motorconst=[r.k_m, r.k_m], resistance=r.R,
+                                                        saturation=[0.0, r.i_max, 0.0], inductance=[r.L, 0.0])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    rm, ax, co = RotorMap.of(model), mp.AxisMap.of(model), air_coefficients(stand)
+    n, prev, out = int(round(period / dt)), None, []
+    for v in volts:
+        data.ctrl[rm.motor[0]], data.ctrl[rm.motor[1]] = v
+        for _ in range(n):
+            now = [float(data.qvel[i]) for i in rm.dof]
+            for i in (0, 1):
+                f, d = air_controls(co[i], midstep_speed(now[i], None if prev is None else prev[i]))
+                data.ctrl[rm.thrust[i]], data.ctrl[rm.drag[i]] = f, d
+            prev = now
+            mujoco.mj_step(model, data)
+        out.append(np.r_[data.qpos[ax.qpos], data.qvel[ax.dof], data.qvel[list(rm.dof)]])
+    return np.array(out), model.na
+
+
+def test_quasi_static_current_error(stand):
+    """The decision on L/R = 0.14 ms: the quasi-static current at 1 ms against MuJoCo's own electrical
+    dynamics (dcmotor inductance) at 20 us, on +-18 V reversals (the largest current steps). Measured on
+    this 0.4 s run: rotor speeds 0.22 rad/s apart at most (in the first milliseconds after a step), angles
+    2.5e-5 rad, rates 3.8e-4 rad/s (docs/stand-model.md has the 3 s figures)."""
+    V = np.zeros((400, 2))
+    V[20:200, 0] = 18.0
+    V[200:, 0] = -18.0
+    V[50:, 1] = 10.0
+    quasi, na_q = _electrical_run(stand, 1e-3, False, V)
+    exact, na_e = _electrical_run(stand, 2e-5, True, V)
+    assert na_q == 0 and na_e == 2  # the current is a state only in the reference
+    err = np.abs(quasi - exact).max(axis=0)
+    assert err[4:].max() < 0.5, err
+    assert err[:2].max() < 1e-4 and err[2:4].max() < 1e-3, err
+    assert np.abs(exact[:, 4]).max() > 100  # the reference did spin up
