@@ -146,3 +146,42 @@ def test_quasi_static_current_error(stand):
     assert err[4:].max() < 0.5, err
     assert err[:2].max() < 1e-4 and err[2:4].max() < 1e-3, err
     assert np.abs(exact[:, 4]).max() > 100  # the reference did spin up
+
+
+# -- the compiled loop ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("controller", ["learning", "pid", "lqr"])
+def test_the_compiled_loop_runs_the_stand_twin_row_for_row(stand, controller):
+    """The stand twin in the compiled loop gives the Python loop's rows bit for bit (two physics steps
+    per period, an acceleration disturbance, encoder counts and noise), and leaves the plant where the
+    Python loop leaves it (the next steps agree)."""
+    from controllers.factory import make_controller
+    from twin.core.reference import AxisSignal, Reference
+    from twin.plants.base import Disturbance
+    from twin.plants.sensors import Realism
+    from twin.sim.loop import run_loop
+
+    ref = Reference(AxisSignal("sin", amplitude=0.3, omega=1.5, offset=0.1), AxisSignal("constant", offset=0.6))
+    out = {}
+    for engine in ("python", "compiled"):
+        plant = MujocoPlant(stand, control_period=2e-3, physics_dt=1e-3,
+                            disturbance=Disturbance("acceleration", pitch=0.3, yaw=0.2, start_s=0.3),
+                            realism=Realism(encoder_counts=(2048, 4096), noise_std_rad=1e-3, seed=5))
+        ctrl = make_controller(controller, params.load("quanser"), 2e-3)
+        res = run_loop(plant, ctrl, ref, 1.0, engine=engine)
+        assert res.recording.meta["loop_engine"] == engine
+        nxt = [np.r_[m.state, m.rotor_speeds] for m in (plant.step([5.0, -3.0]), plant.step([5.0, -3.0]))]
+        out[engine] = (res.recording.data, np.array(nxt))
+    assert np.array_equal(out["python"][0], out["compiled"][0])
+    assert np.array_equal(out["python"][1], out["compiled"][1])
+    assert np.abs(out["python"][1][:, 4]).max() > 10  # the rotors do spin
+
+
+def test_the_compiled_loop_refuses_the_analytic_stand_model(stand):
+    from twin.sim.kernel.loop import why_not
+    from controllers.factory import make_controller
+    from twin.core.reference import AxisSignal, Reference
+
+    ref = Reference(AxisSignal("constant"), AxisSignal("constant"))
+    reason = why_not(AnalyticPlant(stand), make_controller("pid", params.load("quanser"), 1e-3), ref)
+    assert reason == "the analytic stand model (a rotor-fidelity set) runs in Python only"
+    assert why_not(MujocoPlant(stand), make_controller("pid", params.load("quanser"), 1e-3), ref) is None

@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "closed_loop.c"
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror")
 #: The ABI the Python side was written for (``AERO_KERNEL_ABI`` in the source).
-ABI = 2
+ABI = 3
 
 
 class KernelUnavailable(RuntimeError):

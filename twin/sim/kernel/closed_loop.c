@@ -13,6 +13,8 @@
  *   LQR           controllers.lqr.lqr_volts_one
  *   plant step    twin.plants.base.SimulatedPlant.step (clamp, disturbance, rotor lag, sensors)
  *   MuJoCo        twin.plants.mujoco_plant.MujocoPlant._advance/_state/_accel_to_torque/_accel
+ *   stand twin    twin.plants.mujoco_plant.MujocoPlant._advance_rotors/_set_air (rotor fidelity),
+ *                 twin.plants.rotor_model.midstep_speed/air_controls, twin.core.rotor_equations.air_scalar
  *   analytic      twin.plants.analytic.rk4_scalar, scalar_inertia_bias, AnalyticPlant
  * Compile without fused multiply-add contraction or fast-math (twin/sim/kernel/build.py does): both
  * would change the last bits. Derived constants (m l_cm^2, inv(K), filter coefficients, gains)
@@ -27,7 +29,7 @@
 
 #include <mujoco/mujoco.h>
 
-#define AERO_KERNEL_ABI 2
+#define AERO_KERNEL_ABI 3
 
 enum { PLANT_ANALYTIC = 0, PLANT_MUJOCO = 1 };
 enum { CTRL_LEARNING = 0, CTRL_PID = 1, CTRL_LQR = 2, CTRL_OPEN_LOOP = 3 };
@@ -77,6 +79,13 @@ typedef struct {
   /* a known excitation (twin.sim.excitation): `exc` rows added to the controller's voltages, or the
    * voltages themselves (CTRL_OPEN_LOOP); recorded as the internals exc_p, exc_y at exc_col */
   int32_t excited, exc_col;
+  /* the stand twin (a rotor-fidelity set on the MuJoCo plant, twin.plants.rotor_model): per rotor
+   * (main, tail) its hinge's dof, the ctrl indices of its motor, thrust and drag actuators, and
+   * (kf_fwd, kf_rev, kd_fwd, kd_rev, spin); the body inertia a1 and h_cm for M(q) d */
+  int32_t rotor;
+  int32_t r_dof[2], r_motor[2], r_thrust[2], r_drag[2];
+  double air[10];
+  double stand_a1, stand_h;
 } Config;
 
 /* What changes from step to step. Mirrored by twin.sim.kernel.loop._State. */
@@ -97,6 +106,9 @@ typedef struct {
   double bad[4];              /* the non-finite voltages or state */
   int32_t warnings;           /* bit i: MuJoCo warning i counted */
   double fail_time;
+  /* the stand twin: rotor speeds at the previous physics step (has_prev false right after a reset) */
+  double wprev[2];
+  int32_t has_prev;
 } State;
 
 static double clamp(double v, double lo, double hi) {
@@ -289,6 +301,24 @@ static void measure(const Config* c, State* s, const double* noise) {
   s->angles[0] = a[0]; s->angles[1] = a[1];
 }
 
+/* The stand twin's air controls for the next physics step (MujocoPlant._set_air): thrust and drag
+ * from the rotor speed extrapolated to mid-step. */
+static void set_air(const Config* c, State* s, mjData* d) {
+  double now[2] = {d->qvel[c->r_dof[0]], d->qvel[c->r_dof[1]]};
+  for (int i = 0; i < 2; i++) {
+    const double* a = c->air + 5 * i;  /* kf_fwd, kf_rev, kd_fwd, kd_rev, spin */
+    double w = s->has_prev ? 1.5 * now[i] - 0.5 * s->wprev[i] : now[i];
+    double w2 = w * fabs(w);
+    double thrust, drag;
+    if (w >= 0.0) { thrust = a[0] * w2; drag = a[2] * w2; }
+    else { thrust = a[1] * w2; drag = a[3] * w2; }
+    d->ctrl[c->r_thrust[i]] = thrust;
+    d->ctrl[c->r_drag[i]] = -a[4] * drag;
+  }
+  s->wprev[0] = now[0]; s->wprev[1] = now[1];
+  s->has_prev = 1;
+}
+
 /* One control period of twin.plants.base.SimulatedPlant.step; returns OK or an ERR_* code. */
 static int plant_step(const Config* c, State* s, const double* v_cmd, const double* noise) {
   if (!(isfinite(v_cmd[0]) && isfinite(v_cmd[1]))) {
@@ -305,8 +335,14 @@ static int plant_step(const Config* c, State* s, const double* v_cmd, const doub
       const Model* p = &c->plant_model;
       double th = (c->plant == PLANT_MUJOCO) ? ((const mjData*)c->mj_data)->qpos[c->iq[0]] : s->x[0];
       double co = cos(th);
-      tau[0] = (p->Jp + p->ml2) * c->dist[0];
-      tau[1] = (p->Jy + p->ml2 * co * co) * c->dist[1];
+      if (c->rotor) {  /* the stand's body: centre of mass h below the axis */
+        double rho = p->l_cm * co + c->stand_h * sin(th);
+        tau[0] = c->stand_a1 * c->dist[0];
+        tau[1] = (p->Jy + p->m * rho * rho) * c->dist[1];
+      } else {
+        tau[0] = (p->Jp + p->ml2) * c->dist[0];
+        tau[1] = (p->Jy + p->ml2 * co * co) * c->dist[1];
+      }
     }
   }
   double applied[2] = {v[0], v[1]};
@@ -321,10 +357,18 @@ static int plant_step(const Config* c, State* s, const double* v_cmd, const doub
     if (c->plant == PLANT_MUJOCO) {
       const mjModel* m = (const mjModel*)c->mj_model;
       mjData* d = (mjData*)c->mj_data;
-      d->ctrl[0] = applied[0]; d->ctrl[1] = applied[1];
+      if (c->rotor) {
+        d->ctrl[c->r_motor[0]] = applied[0]; d->ctrl[c->r_motor[1]] = applied[1];
+      } else {
+        d->ctrl[0] = applied[0]; d->ctrl[1] = applied[1];
+      }
       d->qfrc_applied[c->iv[0]] = tau[0];
       d->qfrc_applied[c->iv[1]] = tau[1];
-      for (int i = 0; i < per_call; i++) mj_step(m, d);
+      if (c->rotor) {
+        for (int i = 0; i < per_call; i++) { mj_step(m, d); set_air(c, s, d); }
+      } else {
+        for (int i = 0; i < per_call; i++) mj_step(m, d);
+      }
       int w = mujoco_warned(d);
       if (w) { s->warnings = w; s->fail_time = d->time; return ERR_MUJOCO_WARNING; }
     } else {

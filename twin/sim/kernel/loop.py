@@ -68,6 +68,8 @@ class _Config(ctypes.Structure):
         ("pid_v_max", ctypes.c_double), ("pid_dt", ctypes.c_double),
         ("K_lqr", ctypes.c_double * 8), ("reference_rate", ctypes.c_int32),
         ("excited", ctypes.c_int32), ("exc_col", ctypes.c_int32),
+        ("rotor", ctypes.c_int32), ("r_dof", _i2), ("r_motor", _i2), ("r_thrust", _i2), ("r_drag", _i2),
+        ("air", ctypes.c_double * 10), ("stand_a1", ctypes.c_double), ("stand_h", ctypes.c_double),
     ]
 
 
@@ -81,6 +83,7 @@ class _State(ctypes.Structure):
         ("u", _d2), ("c", _d2), ("primed", ctypes.c_int32),
         ("integ", _d2), ("integ_used", _d2),
         ("bad", ctypes.c_double * 4), ("warnings", ctypes.c_int32), ("fail_time", ctypes.c_double),
+        ("wprev", _d2), ("has_prev", ctypes.c_int32),
     ]
 
 
@@ -134,8 +137,13 @@ def why_not(plant, controller, reference) -> str | None:
                 f"(or one of them with a known excitation)")
     if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
         return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
-    if _kind(plant, _PLANTS) == 1 and plant.model.nu != 2:
+    rotor = getattr(plant.params, "fidelity", "ideal") == "rotor"
+    if _kind(plant, _PLANTS) == 0 and rotor:
+        return "the analytic stand model (a rotor-fidelity set) runs in Python only"
+    if _kind(plant, _PLANTS) == 1 and not rotor and plant.model.nu != 2:
         return f"the MuJoCo model has {plant.model.nu} actuators, not the AERO's two rotors"
+    if _kind(plant, _PLANTS) == 1 and rotor and plant.model.nu != 6:
+        return f"the stand twin's model has {plant.model.nu} actuators, not two motors with thrust and drag each"
     return None
 
 
@@ -195,6 +203,12 @@ class CompiledLoop:
         if kind == 1:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
             c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
+            if plant.rotors is not None:
+                r, p = plant.rotors, plant.params
+                c.rotor = 1
+                c.r_dof, c.r_motor, c.r_thrust, c.r_drag = (_i2(*x) for x in (r.dof, r.motor, r.thrust, r.drag))
+                c.air = (ctypes.c_double * 10)(*[float(v) for coef in plant._air for v in coef])
+                c.stand_a1, c.stand_h = plant._a1, p.h_cm
         c.n_substeps = plant.n_substeps
         c.report_accel = int(bool(plant.report_accel))
         c.control_period, c.physics_dt, c.v_max = plant.control_period, plant.physics_dt, plant.v_max
@@ -250,6 +264,10 @@ class CompiledLoop:
         s.volts, s.tau, s.lag_v = _pair(plant._volts), _pair(plant._tau), _pair(plant._lag.v)
         sens = plant._sensors
         s.prev_angles, s.rate_f = _pair(sens._prev_angles), _pair(sens._rate)
+        if self._cfg.rotor:
+            s.has_prev = int(plant._wprev is not None)
+            if plant._wprev is not None:
+                s.wprev = _pair(plant._wprev)
         if self._cfg.controller == 0:
             st = controller._state
             for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
@@ -315,6 +333,8 @@ class CompiledLoop:
         plant._sensors._prev_angles, plant._sensors._rate = arr(s.prev_angles[:]), arr(s.rate_f[:])
         if self._cfg.plant == 0:
             plant._x = arr(s.x[:])
+        if self._cfg.rotor and s.has_prev:
+            plant._wprev = tuple(s.wprev[:])
         if self._cfg.controller == 0:
             from controllers.learning import StepResult
             st = ctrl._state
