@@ -8,7 +8,7 @@ import math
 from twin.analysis.bench import TARGETS
 from twin.cli import main as cli_main
 
-KEYS = ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency", "batch_rollout_seconds_per_s",
+KEYS = ("single_run_ratio", "stand_single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency", "batch_rollout_seconds_per_s",
         "controller_update_us", "mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps")
 
 
@@ -22,7 +22,7 @@ def test_bench_quick_writes_every_key(tmp_path, capsys):
     doc = json.loads(path.read_text())
     for key in KEYS:
         assert key in doc, key
-    for key in ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
+    for key in ("single_run_ratio", "stand_single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
         assert _figure(doc[key]) or (key == "logging_overhead" and isinstance(doc[key], float)), key
     assert set(doc["batch_rollout_seconds_per_s"]) == {"1", "100", "1000"}
     assert all(_figure(v) for v in doc["batch_rollout_seconds_per_s"].values())
@@ -32,6 +32,8 @@ def test_bench_quick_writes_every_key(tmp_path, capsys):
         assert _figure(doc[key]) or (doc[key] is None and doc["unavailable"][key]), key
     # the peer integrates the same closed loop: its trajectory is the project's to round-off
     assert doc["details"]["peer"]["max_abs_state_diff"] < 1e-9
+    stand = doc["details"]["stand_single_run"]
+    assert stand["fidelity"] == "rotor" and stand["completed"]  # the figure is the stand twin's
     assert set(doc["targets"]) == set(TARGETS) and doc["machine"]["nproc"] >= 1
     printed = capsys.readouterr().out
     assert "single_run_ratio" in printed and "machine:" in printed

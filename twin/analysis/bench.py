@@ -11,6 +11,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
     number of steps. Beside it in ``details.single_run``: the same run on the Python loop
     (``python_loop_ratio``) and the steps as one ``mj_step(m, d, nstep)`` call, MuJoCo's own C loop
     (``ratio_to_mujoco_c_loop``), so the figure can be read against both limits.
+``stand_single_run_ratio`` (<= 1.5)
+    The same, on the stand twin: the Case I run with the MuJoCo plant of the rotor-fidelity set
+    ``real-aero`` (models/rotor.xml attached, the air forces set every physics step), over a bare
+    ``mj_step`` loop in Python of that same compiled model. Beside it in ``details.stand_single_run``
+    the Python loop's ratio and the ratio to MuJoCo's C loop.
 ``logging_overhead`` (<= 0.5)
     The same run with a full-rate MCAP log (:class:`twin.io.log.McapRecorder`, closing included):
     ``(with - without) / without``.
@@ -58,7 +63,7 @@ from twin.sim import scenarios
 from twin.core.errors import UserError
 
 TARGETS = {
-    "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
+    "single_run_ratio": ("<=", 1.5), "stand_single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
     "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
     "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
 }
@@ -86,17 +91,24 @@ def _case1():
     return sc, paramsets.load(sc.params), paramsets.load(sc.controller_params)
 
 
-def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto") -> tuple[float, object]:
+#: The rotor-fidelity set of ``stand_single_run_ratio``.
+STAND_SET = "real-aero"
+
+
+def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto",
+               truth=None) -> tuple[float, object]:
     """Wall seconds of :func:`run_loop` (call to return) for Case I with the learning controller.
 
     ``engine`` as in :func:`run_loop`; ``auto``, what ``aero-twin run`` uses, is the compiled loop
-    wherever it can be built (the loop's ``loop_engine`` metadata says which ran).
+    wherever it can be built (the loop's ``loop_engine`` metadata says which ran). ``truth``: the
+    plant's parameter set instead of Case I's (the stand twin's figure).
     """
     from twin.sim.experiment import controller_for
     from twin.sim.loop import run_loop
     from twin.plants.registry import make_plant
 
-    sc, truth, belief = _case1()
+    sc, case_truth, belief = _case1()
+    truth = case_truth if truth is None else truth
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plant = make_plant(plant_kind, truth, control_period=sc.control_period, disturbance=sc.disturbance,
@@ -111,7 +123,7 @@ def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "aut
         plant.close()
 
 
-def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
+def _bare_mj_step(seconds: float, in_c: bool = False, truth=None) -> float:
     """Wall seconds of ``mj_step`` on the model the MuJoCo plant steps, for the same step count.
 
     ``in_c=False``: a Python loop of ``mj_step`` calls (the issue's baseline). ``in_c=True``: one
@@ -120,7 +132,8 @@ def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
     """
     from twin.plants.mujoco_plant import dynamics_model
 
-    _, truth, _ = _case1()
+    if truth is None:
+        _, truth, _ = _case1()
     model = dynamics_model(truth, 1e-3)  # what MujocoPlant steps (no visual elements), so the ratio is fair
     data = mujoco.MjData(model)
     steps = int(round(seconds / 1e-3))
@@ -159,6 +172,25 @@ def single_run(seconds: float, repeats: int) -> dict:
             "logged_us_per_step": g / us, "python_loop_us_per_step": py / us, "log_bytes": size,
             "single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b,
             "logging_overhead": (g - p) / p}
+
+
+def stand_single_run(seconds: float, repeats: int) -> dict:
+    """``stand_single_run_ratio``: the Case I run on the stand twin over bare mj_step of its model."""
+    truth = paramsets.load(STAND_SET)
+    bare, bare_c, plain, python = [], [], [], []
+    for _ in range(repeats):
+        bare.append(_bare_mj_step(seconds, truth=truth))
+        bare_c.append(_bare_mj_step(seconds, in_c=True, truth=truth))
+        wall, res = _loop_time("mujoco", seconds, truth=truth)
+        plain.append(wall)
+        python.append(_loop_time("mujoco", seconds, engine="python", truth=truth)[0])
+    b, c, p, py = min(bare), min(bare_c), min(plain), min(python)
+    us = int(round(seconds / 1e-3)) / 1e6
+    return {"seconds": seconds, "params": truth.name, "fidelity": truth.fidelity,
+            "engine": res.recording.meta["loop_engine"], "completed": res.completed,
+            "bare_mj_step_s": b, "bare_mj_step_in_c_s": c, "run_s": p, "python_loop_run_s": py,
+            "bare_us_per_step": b / us, "run_us_per_step": p / us, "python_loop_us_per_step": py / us,
+            "stand_single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b}
 
 
 # -- the python-control peer -------------------------------------------------------------------------
@@ -430,6 +462,11 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     out["single_run_ratio"] = s["single_run_ratio"]
     out["logging_overhead"] = s["logging_overhead"]
 
+    say(f"stand twin: {seconds:g} s of Case I on the MuJoCo stand twin ({STAND_SET}), bare / plain, {repeats}x")
+    st = stand_single_run(seconds, repeats)
+    details["stand_single_run"] = st
+    out["stand_single_run_ratio"] = st["stand_single_run_ratio"]
+
     say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
     p = peer(seconds, repeats)
     details["peer"] = p
@@ -480,7 +517,8 @@ def table(doc: dict) -> str:
     def fmt(x):
         return "null" if x is None else f"{x:.3g}"
 
-    for key in ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
+    for key in ("single_run_ratio", "stand_single_run_ratio", "logging_overhead", "peer_speedup",
+                "batch_efficiency"):
         rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     for n, v in doc.get("batch_rollout_seconds_per_s", {}).items():
         rows.append((f"batch_rollout_seconds_per_s[n={n}]", fmt(v), "", ""))
