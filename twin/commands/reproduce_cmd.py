@@ -17,6 +17,9 @@ from twin.present.progress import Progress
 from twin.core.summary import write_summary
 
 CASES = ("case1", "case2", "case3")
+#: Case III once more on the calibrated stand twin (rotor fidelity), the controllers still believing
+#: Table 1: (output folder, scenario, true parameter set).
+STAND_CASE = ("case3_stand", "case3", "real-aero")
 
 
 def register(sub) -> None:
@@ -41,14 +44,18 @@ def register(sub) -> None:
     p.add_argument("--video", action="store_true",
                    help="also replay each case's learning-controller run as DIR/<case>/learning.mp4 (offscreen H.264)")
     p.add_argument("--no-log", action="store_true", help="do not write DIR/<case>/<controller>.mcap logs")
+    p.add_argument("--no-stand", action="store_true",
+                   help="skip Case III on the calibrated stand twin (the real-aero set), DIR/case3_stand/")
     add_engine_option(p)
     p.set_defaults(func=main)
 
 
 def _one(case: str, controller: str, plant: str, duration, log_dir, engine: str = "auto"):
-    sc = scenarios.load(case)
-    logger = None if log_dir is None else mcap_log(out_dir(log_dir) / f"{controller}.mcap", f"aero-twin reproduce ({case})")
-    return case, controller, run_scenario(sc, controller, plant, duration=duration, make_recorders=logger, engine=engine)
+    key, scenario, params = STAND_CASE if case == STAND_CASE[0] else (case, case, None)
+    sc = scenarios.load(scenario)
+    logger = None if log_dir is None else mcap_log(out_dir(log_dir) / f"{controller}.mcap", f"aero-twin reproduce ({key})")
+    return case, controller, run_scenario(sc, controller, plant, params=params, duration=duration,
+                                          make_recorders=logger, engine=engine)
 
 
 def main(args) -> int:
@@ -60,10 +67,11 @@ def main(args) -> int:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}.")
     out = out_dir(args.out)
     start = time.monotonic()
-    jobs = [(c, k) for c in CASES for k in CONTROLLERS]
+    runs = CASES if args.no_stand else CASES + (STAND_CASE[0],)
+    jobs = [(c, k) for c in runs for k in CONTROLLERS]
     bar = Progress(len(jobs), "reproduce", enabled=not args.quiet)
     bar.update(0, "starting")
-    results: dict = {c: {} for c in CASES}
+    results: dict = {c: {} for c in runs}
     try:
         if args.jobs == 1:
             for i, (c, k) in enumerate(jobs):
@@ -95,5 +103,21 @@ def main(args) -> int:
         for c in CASES:
             write_video(recordings[c]["learning"], out / c / "learning.mp4", args.quiet)
     report = write_report(out, summaries, recordings, figures, margins, time.monotonic() - start, texts)
+    if not args.no_stand:
+        _stand_section(out, results, summaries, args.plant, comparison_figures, report)
     print(f"wrote {report} ({time.monotonic() - start:.1f} s)")
     return 0
+
+
+def _stand_section(out, results, summaries, plant, comparison_figures, report) -> None:
+    """DIR/case3_stand/summary.json and figures, and the stand section appended to report.md."""
+    from twin.present.stand_report import stand_section
+    key = STAND_CASE[0]
+    stand = {k: results[key][k].summary for k in CONTROLLERS}
+    d = out_dir(out / key)
+    write_summary(stand, d / "summary.json")
+    recs = {k: results[key][k].recording for k in CONTROLLERS}
+    name = str(recs["learning"].meta.get("params", STAND_CASE[2]))   # what ran, from the run's record
+    figs = comparison_figures(recs, d, f"case3 on the stand twin ({plant}, {name})")
+    with open(report, "a") as f:
+        f.write(stand_section(summaries["case3"], stand, figs, out, name, plant))
