@@ -185,3 +185,91 @@ def test_the_compiled_loop_refuses_the_analytic_stand_model(stand):
     reason = why_not(AnalyticPlant(stand), make_controller("pid", params.load("quanser"), 1e-3), ref)
     assert reason == "the analytic stand model (a rotor-fidelity set) runs in Python only"
     assert why_not(MujocoPlant(stand), make_controller("pid", params.load("quanser"), 1e-3), ref) is None
+
+
+# -- the rest of the project takes the stand twin ------------------------------------------------------
+class _PD:
+    name = "pd"
+
+    def reset(self):
+        pass
+
+    def update(self, t, m, ref):
+        r, r_dot, _ = ref
+        return 60.0 * (r - m.angles) + 20.0 * (r_dot - m.rates)
+
+    def internals(self):
+        return {}
+
+
+def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
+    """A lockstep vehicle whose plant is the MuJoCo stand twin gives the in-process run's rows."""
+    import threading
+
+    from twin.core.reference import AxisSignal, Reference
+    from twin.io.mavlink import protocol as P
+    from twin.io.mavlink.links import open_channel
+    from twin.io.mavlink.remote_plant import RemotePlant
+    from twin.io.mavlink.vehicle import Vehicle
+    from twin.sim.loop import run_loop
+
+    ref = Reference(AxisSignal("cos", 0.2, 1.0), AxisSignal("sin", 0.5, 0.5))
+    control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
+    veh = Vehicle(lambda d, r: MujocoPlant(stand, disturbance=d, realism=r), control, [], mode="lockstep")
+    th = threading.Thread(target=veh.serve, kwargs={"duration_s": 60.0}, daemon=True)
+    th.start()
+    try:
+        ch = open_channel(f"udpout:127.0.0.1:{control.link.address[1]}", "control", *P.CONTROLLER_ID)
+        plant = RemotePlant(ch, connect_timeout_s=5.0)
+        try:
+            over = run_loop(plant, _PD(), ref, 0.3)
+        finally:
+            plant.close()
+            ch.close()
+    finally:
+        veh.stop()
+        th.join(5.0)
+        control.close()
+    local = run_loop(MujocoPlant(stand), _PD(), ref, 0.3)
+    np.testing.assert_allclose(over.recording.data, local.recording.data, rtol=1e-12, atol=1e-12)
+    assert np.abs(local.recording["v_p"]).max() > 5.0
+
+
+def test_batch_engine_refuses_and_sweep_runs_single_runs(stand):
+    from twin.analysis.sweep import parse_vary, run_sweep
+    from twin.core.errors import UserError
+    from twin.sim import scenarios
+    from twin.sim.batch import make_batch_plant
+
+    with pytest.raises(UserError, match="batch engine runs the paper-fidelity model only.*real-aero"):
+        make_batch_plant("mujoco", [stand])
+    sc = scenarios.load("case1")
+    with pytest.raises(UserError, match="--engine batch"):
+        run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.2, engine="batch",
+                  workers=1)
+    res = run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.3, workers=1)
+    assert np.isfinite(res.metrics["rms_error_deg_total"]).all()
+
+
+def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
+    """run_scenario's metadata carries every number of the rotor set; the render of that recording is
+    the stand twin and poses its propellers from the applied voltages."""
+    from twin.present import render
+    from twin.sim import scenarios
+    from twin.sim.experiment import run_scenario
+
+    res = run_scenario(scenarios.load("case1"), "pid", "mujoco", params="real-aero", duration=1.0)
+    rec = res.recording
+    assert rec.meta["params_fidelity"] == "rotor"
+    again = render.recording_params(rec)
+    assert again.flat_values() == stand.flat_values()
+    angles = render.rotor_angles(rec, again, np.array([0.2, 0.5, 0.9]))
+    assert np.all(np.abs(np.diff(angles[:, 0])) > 1.0)  # the main propeller turns between frames
+    try:
+        r = render.SceneRenderer(again, (160, 120), "front")
+    except Exception as exc:  # no GL: the rest of this test stands
+        pytest.skip(f"no GL backend: {exc}")
+    with r:
+        a = r.render(0.0, 0.0, rotors=(0.0, 0.0)).copy()
+        b = r.render(0.0, 0.0, rotors=(1.2, 0.6)).copy()
+    assert (np.abs(a.astype(int) - b).sum(axis=2) > 30).sum() > 5  # the propellers moved in the picture

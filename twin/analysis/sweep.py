@@ -396,8 +396,14 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}.")
+    explicit = engine
     engine = resolve_engine(engine)
     nominal = paramsets.load(params or sc.params)
+    if nominal.fidelity == "rotor":
+        if explicit == "batch":
+            raise UserError(f"--engine batch runs the paper-fidelity model only, and '{nominal.name}' is a rotor-fidelity "
+                            f"set (the stand model); use --engine compiled or auto.")
+        engine = "compiled"   # single runs: the compiled loop on the MuJoCo stand twin, Python on the analytic one
     belief = paramsets.load(controller_params or sc.controller_params)
     duration = float(duration or sc.duration_s)
     values = draw_values(nominal, variations, n, seed)

@@ -450,6 +450,25 @@ def _rotors_from_dict(table, where: str) -> dict:
     return out
 
 
+def from_flat(values: dict, name: str, where: str, description: str = "") -> ParamSet:
+    """A set from its numbers by flat name (:meth:`ParamSet.flat_values`: ``Jp`` ... ``main.R`` ...).
+
+    What a recording's metadata keeps of the set it ran with; rotor fidelity when ``main.*`` and
+    ``tail.*`` numbers are present.
+    """
+    doc: dict = {"name": name, "description": description, "values": {}}
+    rotor: dict = {}
+    for k, v in values.items():
+        if "." in k:
+            w, f = k.split(".", 1)
+            rotor.setdefault(w, {})[f] = v
+        else:
+            doc["values"][k] = v
+    if rotor:
+        doc["rotor"] = rotor
+    return from_dict(doc, where=where, name=name)
+
+
 def load(name_or_path: str | Path) -> ParamSet:
     """Load a built-in set by name or a user's TOML file by path.
 

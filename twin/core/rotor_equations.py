@@ -316,6 +316,40 @@ def simulate(M: StandModel, x0, volts, dt: float = 1e-3, tau=0.0, effects: Effec
     return out
 
 
+def spin_up(M: StandModel, volts, dt: float = 1e-3):
+    """Rotor speeds (main, tail), rad/s, under a voltage sequence with the beam held still.
+
+    The rotors' own equation, ``J omega' = k_m i - b omega - c - kd omega|omega|``, by RK4 over each
+    sample ``dt`` with the voltage held; ``volts`` shape ``(n, 2)``. Returns shape ``(n + 1, 2)``, the
+    speeds at the start of each sample and after the last. Where the beam moves, the stand model adds
+    the coupling terms of :func:`derivative` (the rotor's reaction to the body's accelerations).
+    """
+    v = np.asarray(volts, dtype=float)
+
+    def wdot(w, vv):
+        out = []
+        for i, s in enumerate(("m", "t")):
+            g = lambda f: getattr(M, f"{f}_{s}")  # noqa: E731
+            q = motor_torque(g("k"), g("R"), g("i_max"), vv[:, i], w[:, i]) - g("b") * w[:, i]
+            q = q - _dry(g("c"), g("J"), w[:, i])
+            _, drag = air(g("kf_fwd"), g("kf_rev"), g("kd_fwd"), g("kd_rev"), w[:, i])
+            out.append((q - drag) / g("J"))
+        return np.stack(out, axis=-1)
+
+    w = np.zeros((1, 2))
+    out = np.empty((len(v) + 1, 2))
+    out[0] = 0.0
+    for i in range(len(v)):
+        vv = v[i:i + 1]
+        k1 = wdot(w, vv)
+        k2 = wdot(w + 0.5 * dt * k1, vv)
+        k3 = wdot(w + 0.5 * dt * k2, vv)
+        k4 = wdot(w + dt * k3, vv)
+        w = w + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        out[i + 1] = w[0]
+    return out
+
+
 # -- scalar fast path: one state as Python floats ---------------------------------------------------
 # A plant advances one state at a time, where numpy's per-call overhead on 6-vectors costs ~30x the
 # arithmetic. These functions repeat derivative() formula for formula on floats (same operands, same

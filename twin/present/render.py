@@ -368,6 +368,8 @@ class SceneRenderer:
             self.axes = physics.AxisMap.of(self.model)
             self._ghost_qpos = ([_hinge_address(self.model, GHOST_PREFIX + n)
                                  for n in (physics.PITCH_JOINT, physics.YAW_JOINT)] if ghost else None)
+            self._rotor_qpos = ([_hinge_address(self.model, f"{w}_spin") for w in ("main", "tail")]
+                                if params.fidelity == "rotor" else None)
             self.context = mujoco.MjrContext(self.model, _font_scale(self.height))
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
             self.scene = mujoco.MjvScene(self.model, maxgeom=max(100, 2 * self.model.ngeom))
@@ -390,10 +392,16 @@ class SceneRenderer:
         """The GL backend in use, ``"egl"`` or ``"osmesa"``."""
         return self.gl.name
 
-    def pose(self, theta: float, psi: float, ref: tuple[float, float] | None = None) -> None:
-        """Set the attitude (and the ghost's), rad, and update the kinematics and cameras."""
+    def pose(self, theta: float, psi: float, ref: tuple[float, float] | None = None,
+             rotors: tuple[float, float] | None = None) -> None:
+        """Set the attitude (and the ghost's), rad, and update the kinematics and cameras.
+
+        ``rotors``: the (main, tail) propeller angles, rad, on the stand twin (a rotor-fidelity set).
+        """
         d = self.data
         d.qpos[self.axes.qpos] = (theta, psi)
+        if rotors is not None and self._rotor_qpos is not None:
+            d.qpos[self._rotor_qpos] = rotors
         if self._ghost_qpos is not None:
             d.qpos[self._ghost_qpos] = ref if ref is not None else (theta, psi)
         self._mujoco.mj_kinematics(self.model, d)
@@ -401,7 +409,7 @@ class SceneRenderer:
         self._mujoco.mj_camlight(self.model, d)
 
     def render(self, theta: float, psi: float, ref: tuple[float, float] | None = None,
-               text: tuple[str, str] | None = None) -> np.ndarray:
+               text: tuple[str, str] | None = None, rotors: tuple[float, float] | None = None) -> np.ndarray:
         """One frame at pitch ``theta`` and yaw ``psi``, rad.
 
         Parameters
@@ -417,7 +425,7 @@ class SceneRenderer:
             Top row first. A view of a buffer the next call overwrites: copy it to keep it.
         """
         mj = self._mujoco
-        self.pose(theta, psi, ref)
+        self.pose(theta, psi, ref, rotors)
         mj.mjv_updateScene(self.model, self.data, self.option, self.perturb, self.camera,
                            mj.mjtCatBit.mjCAT_ALL, self.scene)
         mj.mjr_render(self.viewport, self.scene, self.context)
@@ -549,6 +557,24 @@ def frame_track(recording, fps: float) -> FrameTrack:
                       ref=ref, fps=float(fps))
 
 
+def rotor_angles(recording, p: ParamSet, times: np.ndarray) -> np.ndarray:
+    """Propeller angles (main, tail), rad, at ``times`` for a recording of the stand twin.
+
+    Recordings keep the applied voltages (``v_p``, ``v_y``), not the rotor speeds; the speeds are
+    integrated again from those voltages with the rotors' own equation
+    (:func:`twin.core.rotor_equations.spin_up`: the beam's coupling, below 1e-3 of the speed, left out),
+    and the angles are the running integral of the speeds. For the picture only.
+    """
+    from twin.core import rotor_equations
+
+    t = recording["t"]
+    volts = np.column_stack((recording["v_p"], recording["v_y"]))
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
+    w = rotor_equations.spin_up(rotor_equations.StandModel.of(p), volts, dt)
+    angle = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (w[:-1] + w[1:]) * dt, axis=0)])
+    return sample_and_hold(t, angle[1:], times)
+
+
 def recording_params(recording) -> ParamSet:
     """The parameter set a recording ran with: its values if logged, else its name, else ``paper``."""
     from twin.core import params
@@ -557,8 +583,7 @@ def recording_params(recording) -> ParamSet:
     name = str(meta.get("params") or "paper")
     values = meta.get("params_values")
     if isinstance(values, dict):
-        return params.from_dict({"name": name, "values": dict(values)}, where="the recording's params_values",
-                                name=name)
+        return params.from_flat(dict(values), name, where="the recording's params_values")
     if name in params.BUILTIN:
         return params.load(name)
     return params.load("paper")
@@ -613,12 +638,15 @@ def render_recording(recording, path, fps: float = 30, size=(640, 480), camera: 
         raise UserError("the recording has no ref_theta/ref_psi channels, so the reference ghost has nothing to show.")
     total = len(track)
     every = max(1, total // 100)
-    with SceneRenderer(recording_params(recording), (width, height), camera, ghost, quality) as renderer:
+    p = recording_params(recording)
+    spin = rotor_angles(recording, p, track.t) if p.fidelity == "rotor" else None
+    with SceneRenderer(p, (width, height), camera, ghost, quality) as renderer:
         with writer(path, (width, height), fps) as video:
             for k in range(total):
                 ref = None if track.ref is None else (float(track.ref[k, 0]), float(track.ref[k, 1]))
                 text = overlay_text(track.theta[k], track.psi[k], ref, t=track.t[k])
-                video.write(renderer.render(track.theta[k], track.psi[k], ref, text))
+                rot = None if spin is None else (float(spin[k, 0]), float(spin[k, 1]))
+                video.write(renderer.render(track.theta[k], track.psi[k], ref, text, rot))
                 if progress is not None and (k % every == 0 or k == total - 1):
                     progress(k + 1, total)
     return Path(path)

@@ -196,6 +196,12 @@ class _BatchPlant:
                  disturbance: Disturbance | None = None, realism: Realism | None = None):
         if len(param_sets) < 1:
             raise ValueError("a batch needs at least one parameter set")
+        stand = [p.name for p in param_sets if p.fidelity == "rotor"]
+        if stand:
+            raise UserError(
+                f"the batch engine runs the paper-fidelity model only, and parameter set '{stand[0]}' is of rotor "
+                f"fidelity (the stand model); run it as single runs (aero-twin run, or sweep --engine compiled)."
+            )
         physics_dt = control_period if physics_dt is None else physics_dt
         ratio = control_period / physics_dt
         if not (control_period > 0 and physics_dt > 0) or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) \
