@@ -17,7 +17,8 @@ from twin.core import rotor_equations as E
 from twin.plants import mujoco_plant as mp
 from twin.plants.analytic import AnalyticPlant
 from twin.plants.mujoco_plant import MujocoPlant
-from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, midstep_speed
+from twin.analysis.stand_check import stand_run
+from twin.plants.rotor_model import RotorMap
 
 
 @pytest.fixture(scope="module")
@@ -104,32 +105,6 @@ def test_dry_friction_holds_the_yaw(stand):
     assert np.abs(a).max() < 1e-12  # at rest, nothing creeps
 
 
-def _electrical_run(stand, dt, electrical, volts, period=1e-3):
-    """The stand twin stepped at ``dt`` with the motors' inductance (MuJoCo's dcmotor current state) or
-    the quasi-static current, the same air-force update as MujocoPlant."""
-    spec = mp.load_spec(stand, dt)
-    if electrical:
-        for w in ("main", "tail"):
-            r = stand.rotor(w)
-            spec.actuator(f"{w}_motor").set_to_dcmotor(motorconst=[r.k_m, r.k_m], resistance=r.R,
-                                                        saturation=[0.0, r.i_max, 0.0], inductance=[r.L, 0.0])
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    rm, ax, co = RotorMap.of(model), mp.AxisMap.of(model), air_coefficients(stand)
-    n, prev, out = int(round(period / dt)), None, []
-    for v in volts:
-        data.ctrl[rm.motor[0]], data.ctrl[rm.motor[1]] = v
-        for _ in range(n):
-            now = [float(data.qvel[i]) for i in rm.dof]
-            for i in (0, 1):
-                f, d = air_controls(co[i], midstep_speed(now[i], None if prev is None else prev[i]))
-                data.ctrl[rm.thrust[i]], data.ctrl[rm.drag[i]] = f, d
-            prev = now
-            mujoco.mj_step(model, data)
-        out.append(np.r_[data.qpos[ax.qpos], data.qvel[ax.dof], data.qvel[list(rm.dof)]])
-    return np.array(out), model.na
-
-
 def test_quasi_static_current_error(stand):
     """The decision on L/R = 0.14 ms: the quasi-static current at 1 ms against MuJoCo's own electrical
     dynamics (dcmotor inductance) at 20 us, on +-18 V reversals (the largest current steps). Measured on
@@ -139,8 +114,8 @@ def test_quasi_static_current_error(stand):
     V[20:200, 0] = 18.0
     V[200:, 0] = -18.0
     V[50:, 1] = 10.0
-    quasi, na_q = _electrical_run(stand, 1e-3, False, V)
-    exact, na_e = _electrical_run(stand, 2e-5, True, V)
+    quasi, na_q = stand_run(stand, 1e-3, False, V)
+    exact, na_e = stand_run(stand, 2e-5, True, V)
     assert na_q == 0 and na_e == 2  # the current is a state only in the reference
     err = np.abs(quasi - exact).max(axis=0)
     assert err[4:].max() < 0.5, err
