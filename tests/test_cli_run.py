@@ -62,6 +62,10 @@ def test_reproduce_writes_every_paper_figure(cli, tmp_path):
         s = json.loads((out / case / "summary.json").read_text())
         assert set(s) == {"learning", "pid", "lqr"}
         assert (out / case / "tracking.png").exists()
+    # Case III once more on the calibrated stand twin, its record saying which set ran
+    stand = json.loads((out / "case3_stand" / "summary.json").read_text())
+    assert set(stand) == {"learning", "pid", "lqr"} and stand["learning"]["params"] == "real-aero"
+    assert "## Case III on the calibrated stand twin" in report
     # every figure the report links exists
     import re
     for link in re.findall(r"\]\(([^)]+\.png)\)", report):

@@ -156,3 +156,33 @@ def test_bad_logs_exit_2_from_the_cli_and_write_nothing(tmp_path):
     for args in (["real-aero:nope"], [tmp_path / "absent.csv"], [tmp_path / "x.txt"]):
         r = run_cli("replay", *args, "--out", out)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_a_vehicle_log_has_its_voltages_moved_one_row_earlier(tmp_path):
+    """A vehicle's row holds the voltages applied over the period that *ended* at its time
+    (Vehicle._record); the importer must pair them with the period that follows the previous row."""
+    from twin.analysis.replay import replay
+    from twin.io.log import McapRecorder
+    from twin.io.mavlink.stats import LOG_CHANNELS
+    p = paramsets.load("quanser")
+    rec = run_loop(make_plant("analytic", p), OpenLoopController(STEPS), Reference(AxisSignal(), AxisSignal()), 3.0,
+                   initial_state=[0.05, 0.2, 0.0, 0.0]).recording
+    n = len(rec.t)
+    path = tmp_path / "vehicle.mcap"
+    r = McapRecorder(path)
+    r.begin(list(LOG_CHANNELS), {"source": "aero-twin vehicle", "vehicle_mode": "lockstep"})
+    state = ["theta", "psi", "theta_dot", "psi_dot"]
+    for k in range(n):
+        row = np.full(len(LOG_CHANNELS), np.nan)
+        row[0] = rec.t[k]
+        row[1:5] = [rec[c][k] for c in state]
+        row[5:9] = [rec["meas_" + c][k] for c in state]
+        if k > 0:   # applied over [t_(k-1), t_k)
+            row[9:11] = [rec["v_p"][k - 1], rec["v_y"][k - 1]]
+        row[13] = k
+        r.record(row)
+    r.end(None)
+    log = load_log(path)
+    assert log.t[0] == 0.0 and len(log.t) == n - 1
+    res = replay(log, p, "analytic")
+    assert max(e["max"] for e in res.errors.values()) < 1e-9

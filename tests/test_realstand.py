@@ -1,0 +1,54 @@
+"""The real-stand section of `aero-twin validate`: the models against a real AERO's measurements."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from conftest import run_cli
+from twin.analysis import realstand
+
+
+@pytest.fixture(scope="module")
+def pid():
+    return realstand.run(["closed_loop_pid"])["experiments"]["closed_loop_pid"]
+
+
+def test_every_model_says_what_ran(pid):
+    rec = {lab: r.record for lab, r in pid["models"].items()}
+    assert rec["Eqs. (1)-(2), paper"]["params"] == "paper" and rec["Eqs. (1)-(2), paper"]["fidelity"] == "ideal"
+    assert rec["Quanser linear"]["fidelity"] == "ideal"
+    assert rec["stand model, analytic"]["fidelity"] == "rotor" and rec["stand model, analytic"]["plant"] == "analytic"
+    assert rec["stand twin, MuJoCo"]["fidelity"] == "rotor" and rec["stand twin, MuJoCo"]["plant"] == "mujoco"
+    assert pid["effects"]["lag"].record["effects"]["lag"] is False
+
+
+def test_the_stand_model_predicts_the_real_stand_better_than_the_linear_models(pid):
+    e = {lab: r.errors for lab, r in pid["models"].items()}
+    for col in ("pitch_rad", "yaw_rad"):
+        assert e["stand model, analytic"][col]["rms"] < 0.5 * e["Quanser linear"][col]["rms"], col
+        assert e["stand model, analytic"][col]["rms"] < 0.5 * e["Eqs. (1)-(2), paper"][col]["rms"], col
+    # the MuJoCo stand twin and the analytic stand model are one model: they agree far inside the error
+    mj, an = pid["models"]["stand twin, MuJoCo"].predicted, pid["models"]["stand model, analytic"].predicted
+    assert abs(mj["pitch_rad"] - an["pitch_rad"]).max() < 0.1 * e["stand model, analytic"]["pitch_rad"]["max"]
+
+
+def test_without_dry_friction_the_yaw_drifts_away(pid):
+    full = pid["models"]["stand model, analytic"].errors["yaw_rad"]["rms"]
+    assert pid["effects"]["dry_friction"].errors["yaw_rad"]["rms"] > 3 * full
+
+
+def test_validate_cli_writes_the_real_stand_section(tmp_path):
+    r = run_cli("validate", "--samples", "10", "--profile-duration", "0.1", "--cases", "none", "--real-stand",
+                "yaw_pulse", "--out", tmp_path, "--quiet", timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "report.json").read_text())
+    models = doc["real_stand"]["experiments"]["yaw_pulse"]["models"]
+    assert set(models) == {m[0] for m in realstand.MODELS}
+    assert set(doc["real_stand"]["experiments"]["yaw_pulse"]["rms_increase_when_off"]) == set(realstand.EFFECTS)
+    md = (tmp_path / "report.md").read_text()
+    assert "## The real stand" in md and "real-stand/yaw_pulse.png" in md
+    assert (tmp_path / "real-stand" / "yaw_pulse.png").is_file()
+    bad = run_cli("validate", "--real-stand", "nope", "--out", tmp_path / "x")
+    assert bad.returncode == 2 and "no shipped real-aero experiment 'nope'" in bad.stderr
