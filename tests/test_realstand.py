@@ -11,32 +11,33 @@ from twin.analysis import realstand
 
 
 @pytest.fixture(scope="module")
-def pid():
-    return realstand.run(["closed_loop_pid"])["experiments"]["closed_loop_pid"]
+def cft():
+    # held out of the calibration of real-aero (docs/real-stand.md)
+    return realstand.run(["closed_loop_continuous-finite-time"])["experiments"]["closed_loop_continuous-finite-time"]
 
 
-def test_every_model_says_what_ran(pid):
-    rec = {lab: r.record for lab, r in pid["models"].items()}
+def test_every_model_says_what_ran(cft):
+    rec = {lab: r.record for lab, r in cft["models"].items()}
     assert rec["Eqs. (1)-(2), paper"]["params"] == "paper" and rec["Eqs. (1)-(2), paper"]["fidelity"] == "ideal"
     assert rec["Quanser linear"]["fidelity"] == "ideal"
     assert rec["stand model, analytic"]["fidelity"] == "rotor" and rec["stand model, analytic"]["plant"] == "analytic"
     assert rec["stand twin, MuJoCo"]["fidelity"] == "rotor" and rec["stand twin, MuJoCo"]["plant"] == "mujoco"
-    assert pid["effects"]["lag"].record["effects"]["lag"] is False
+    assert cft["effects"]["lag"].record["effects"]["lag"] is False
 
 
-def test_the_stand_model_predicts_the_real_stand_better_than_the_linear_models(pid):
-    e = {lab: r.errors for lab, r in pid["models"].items()}
+def test_the_stand_model_predicts_the_real_stand_better_than_the_linear_models(cft):
+    e = {lab: r.errors for lab, r in cft["models"].items()}
     for col in ("pitch_rad", "yaw_rad"):
         assert e["stand model, analytic"][col]["rms"] < 0.5 * e["Quanser linear"][col]["rms"], col
         assert e["stand model, analytic"][col]["rms"] < 0.5 * e["Eqs. (1)-(2), paper"][col]["rms"], col
     # the MuJoCo stand twin and the analytic stand model are one model: they agree far inside the error
-    mj, an = pid["models"]["stand twin, MuJoCo"].predicted, pid["models"]["stand model, analytic"].predicted
+    mj, an = cft["models"]["stand twin, MuJoCo"].predicted, cft["models"]["stand model, analytic"].predicted
     assert abs(mj["pitch_rad"] - an["pitch_rad"]).max() < 0.1 * e["stand model, analytic"]["pitch_rad"]["max"]
 
 
-def test_without_dry_friction_the_yaw_drifts_away(pid):
-    full = pid["models"]["stand model, analytic"].errors["yaw_rad"]["rms"]
-    assert pid["effects"]["dry_friction"].errors["yaw_rad"]["rms"] > 3 * full
+def test_without_dry_friction_the_yaw_drifts_away(cft):
+    full = cft["models"]["stand model, analytic"].errors["yaw_rad"]["rms"]
+    assert cft["effects"]["dry_friction"].errors["yaw_rad"]["rms"] > 3 * full
 
 
 def test_validate_cli_writes_the_real_stand_section(tmp_path):

@@ -51,25 +51,30 @@ def test_replace_flat(stand):
 
 
 def test_steady_speed_matches_the_stand_and_balances_the_shaft(stand):
-    """The seeds reproduce the measured speeds (17.38 rad/s per volt); motor torque = friction + drag there."""
+    """The set reproduces the measured speeds; motor torque = viscous + dry friction + drag there."""
     M = E.StandModel.of(stand)
     for v, measured in ((6, 118.0), (10, 182.0), (18, 296.0)):
         w = float(E.steady_speed(M, v, "main"))
-        assert abs(w - measured) / measured < 0.05  # provisional seeds: within 3.4 % at 6-18 V
-        shaft = E.motor_torque(M.k_m, M.R_m, M.i_max_m, v, w) - M.b_m * w
+        assert abs(w - measured) / measured < 0.05  # the calibrated set: within 2.6 % at 6-18 V
+        shaft = E.motor_torque(M.k_m, M.R_m, M.i_max_m, v, w) - M.b_m * w - M.c_m   # slipping: full Coulomb
         _, drag = E.air(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, w)
         assert abs(shaft - drag) < 1e-12
-    assert E.steady_speed(M, -10.0, "tail") == pytest.approx(-float(E.steady_speed(M, 10.0, "tail")))
+    # with the reverse drag equal to the forward one, backwards is the mirror image
+    S = E.StandModel.of(stand.replace_flat({"tail.kd_rev": stand.tail.kd_fwd}))
+    assert E.steady_speed(S, -10.0, "tail") == pytest.approx(-float(E.steady_speed(S, 10.0, "tail")))
 
 
 def test_equilibrium_pitch_is_the_thesis_law(stand):
-    """At rest with the main rotor at its steady speed, the pitch balances where sin(theta) = k omega^2."""
+    """At rest with the main rotor at its steady speed, the pitch balances where sin(theta) = k omega^2,
+    k = r_p kf / (m g h_cm) (the thesis fits k = 6.364e-6; the calibrated set gives 6.7e-6)."""
     M = E.StandModel.of(stand)
     w = float(E.steady_speed(M, 12.0, "main"))
-    th = np.arcsin(6.364e-6 * w * w)
+    k = M.r_p * M.kf_fwd_m / (M.m * M.g * M.h_cm)
+    assert 6.0e-6 < k < 7.2e-6
+    th = np.arcsin(k * w * w)
     x = np.array([th, 0.0, 0.0, 0.0, w, 0.0])
     acc = E.derivative(M, x, np.array([12.0, 0.0]), effects=dataclasses.replace(E.ALL_ON, dry_friction=False))
-    assert abs(acc[2]) < 2e-3  # rad/s^2; the seeds' kf is the thesis' k to 4 digits
+    assert abs(acc[2]) < 1e-9  # rad/s^2
 
 
 def test_rk4_converges_to_the_ode(stand):
@@ -117,8 +122,10 @@ def test_reaction_and_gyro_signs(stand):
     x = E.simulate(M, np.zeros(6), V)
     assert x[-1, 3] > 0 and x[-1, 0] > 0.005
     s = np.array([0.3, 0.0, 0.0, 1.0, 200.0, 0.0])
-    on = E.derivative(M, s, np.zeros(2))
-    off = E.derivative(M, s, np.zeros(2), effects=dataclasses.replace(E.ALL_ON, gyro=False))
+    # without dry friction: a stuck pitch axis would cancel 99 % of any torque, the gyroscopic one too
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
+    on = E.derivative(M, s, np.zeros(2), effects=smooth)
+    off = E.derivative(M, s, np.zeros(2), effects=dataclasses.replace(smooth, gyro=False))
     a1 = M.Jp + M.m * M.h_cm ** 2
     expect = -M.J_m * M.spin_m * np.sin(0.3) * 1.0 * 200.0 / (a1 - M.J_t)
     assert on[2] - off[2] == pytest.approx(expect, rel=1e-9)

@@ -99,7 +99,8 @@ def test_dry_friction_holds_the_yaw(stand):
         plant.reset([0.0, 0.0, 0.0, 0.6])
         rates = np.array([plant.step([0.0, 0.0]).state[3] for _ in range(4000)])
         decel = (rates[200] - rates[1200]) / 1.0
-        assert decel == pytest.approx(stand.Cy / stand.Jy, rel=0.02)
+        mean_rate = float(np.mean(rates[200:1201]))   # viscous Dy adds Dy * (time-mean rate)
+        assert decel == pytest.approx((stand.Cy + stand.Dy * mean_rate) / stand.Jy, rel=0.02)
         assert abs(rates[-1]) < 1e-4
     a = _run(AnalyticPlant(stand), np.zeros((10, 2)))
     assert np.abs(a).max() < 1e-12  # at rest, nothing creeps
