@@ -117,8 +117,9 @@ def test_reaction_and_gyro_signs(stand):
     x = E.simulate(M, np.zeros(6), V)
     assert x[-1, 3] > 0 and x[-1, 0] > 0.005
     s = np.array([0.3, 0.0, 0.0, 1.0, 200.0, 0.0])
-    on = E.derivative(M, s, np.zeros(2))
-    off = E.derivative(M, s, np.zeros(2), effects=dataclasses.replace(E.ALL_ON, gyro=False))
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)  # pitch at rest would stick otherwise
+    on = E.derivative(M, s, np.zeros(2), effects=smooth)
+    off = E.derivative(M, s, np.zeros(2), effects=dataclasses.replace(smooth, gyro=False))
     a1 = M.Jp + M.m * M.h_cm ** 2
     expect = -M.J_m * M.spin_m * np.sin(0.3) * 1.0 * 200.0 / (a1 - M.J_t)
     assert on[2] - off[2] == pytest.approx(expect, rel=1e-9)
@@ -164,3 +165,17 @@ def test_analytic_plant_refuses_what_does_not_fit(stand):
         AnalyticPlant(stand, realism=Realism(rotor_tau_s=0.05))
     with pytest.raises(UserError, match="ideal fidelity"):
         AnalyticPlant(params.load("paper"), effects=E.ALL_ON)
+
+
+def test_dry_friction_is_mujocos_frictionloss_law(stand):
+    """Stuck (torque below C): 1 % of the torque leaks (impedance 0.99); slipping: exactly C opposes."""
+    M = E.StandModel.of(stand)
+    a1 = M.Jp + M.m * M.h_cm ** 2
+    tau = 0.5 * M.Cp
+    x = np.zeros(6)
+    acc = E.derivative(M, x, np.zeros(2), tau=np.array([tau, 0.0]))[2]
+    assert acc == pytest.approx((1 - E.FRICTION_IMPEDANCE) * tau / (a1 - M.J_t), rel=1e-12)
+    x[2] = 0.5  # pitch slipping upward
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
+    drop = E.derivative(M, x, np.zeros(2), effects=smooth)[2] - E.derivative(M, x, np.zeros(2))[2]
+    assert drop == pytest.approx(M.Cp / (a1 - M.J_t), rel=1e-12)

@@ -222,8 +222,10 @@ def test_batch_engine_refuses_and_sweep_runs_single_runs(stand):
     with pytest.raises(UserError, match="--engine batch"):
         run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.2, engine="batch",
                   workers=1)
-    res = run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.3, workers=1)
+    res = run_sweep(sc, "pid", [parse_vary("Jp=10%"), parse_vary("main.kf_fwd=30%")], 2, 1, params="real-aero",
+                    duration=0.3, workers=1)
     assert np.isfinite(res.metrics["rms_error_deg_total"]).all()
+    assert res.summary["vary"]["main.kf_fwd"]["unit"] == "N s^2/rad^2"
 
 
 def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):

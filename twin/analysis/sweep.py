@@ -40,7 +40,7 @@ import numpy as np
 
 from twin.core import params as paramsets
 from twin.core.errors import UserError
-from twin.core.params import FIELDS, UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS, ParamSet
 from twin.sim.scenarios import Scenario
 
 EXECUTORS = ("local", "ray")
@@ -51,7 +51,7 @@ ENGINES = ("auto", "batch", "compiled")
 FIGURES = ("rms_error_deg_total", "rms_error_deg_pitch", "rms_error_deg_yaw", "max_abs_error_deg_pitch",
            "max_abs_error_deg_yaw", "max_abs_voltage_pitch", "max_abs_voltage_yaw", "saturation_fraction",
            "failed", "fail_time_s")
-_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([^%\s]+)\s*%\s*$")
+_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)?)\s*=\s*([^%\s]+)\s*%\s*$")
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,9 @@ def parse_vary(text: str) -> Variation:
     if not m:
         raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20%.")
     name, pct = m.group(1), m.group(2)
-    if name not in FIELDS:
-        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(FIELDS)}).")
+    if name not in UNITS:
+        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(k for k in UNITS if '.' not in k)}"
+                        f", and for a rotor-fidelity set main.R ... tail.kd_rev).")
     try:
         value = float(pct)
     except ValueError:
@@ -108,13 +109,16 @@ def draw_values(nominal: ParamSet, variations: list[Variation], n: int, seed: in
     for v in variations:
         if names.count(v.name) > 1:
             raise UserError(f"--vary names '{v.name}' more than once.")
-        if getattr(nominal, v.name) == 0.0:
+        if v.name not in nominal.flat_values():
+            raise UserError(f"--vary {v.name}: the '{nominal.name}' set has no such number (it is of "
+                            f"{nominal.fidelity} fidelity).")
+        if nominal.flat_values()[v.name] == 0.0:
             raise UserError(f"--vary {v.name}: its nominal value in the '{nominal.name}' set is 0, "
                             f"so a percentage of it varies nothing.")
     rng = np.random.default_rng(seed)
     out = np.empty((n, len(variations)))
     for j, v in enumerate(variations):
-        out[:, j] = getattr(nominal, v.name) * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
+        out[:, j] = nominal.flat_values()[v.name] * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
     return out
 
 
@@ -132,7 +136,7 @@ def draw_sets(nominal: ParamSet, variations: list[Variation], values: np.ndarray
     for i, row in enumerate(values):
         changes = {v.name: float(x) for v, x in zip(variations, row)}
         try:
-            p = nominal.replace(**changes)
+            p = nominal.replace_flat(changes)
             if plant == "mujoco":
                 side_inertia(p)
         except UserError as exc:
@@ -463,7 +467,7 @@ def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, 
     return {
         "scenario": sc.name, "controller": controller, "plant": plant, "params": nominal.name,
         "controller_params": belief.name, "duration_s": duration, "n": int(n), "seed": int(seed),
-        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": getattr(nominal, v.name),
+        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": nominal.flat_values()[v.name],
                           "unit": UNITS[v.name], "min_drawn": float(values[:, j].min()),
                           "max_drawn": float(values[:, j].max())} for j, v in enumerate(variations)},
         "executor": executor, "workers": workers, "wall_time_s": wall,

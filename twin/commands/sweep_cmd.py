@@ -34,7 +34,9 @@ def register(sub) -> None:
     p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
                    help="controller to test (default: %(default)s)")
     p.add_argument("--vary", action="append", default=[], metavar="NAME=P%",
-                   help="vary the true parameter NAME uniformly within ±P%% of its nominal value; repeatable")
+                   help="vary the true parameter NAME uniformly within ±P%% of its nominal value; repeatable. "
+                        "On a rotor-fidelity set (--params real-aero) also h_cm, Cp, Cy and the rotors' "
+                        "main.J, tail.kf_fwd, ... (docs/stand-model.md)")
     p.add_argument("--n", type=int, default=100, metavar="N", help="number of draws (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the draws (default: %(default)s)")
     p.add_argument("--plant", default="mujoco", choices=PLANTS,

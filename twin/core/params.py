@@ -129,6 +129,9 @@ ROTOR_MEANING: dict[str, str] = {
     "spin": "+1 if the rotor spins about +thrust axis for positive voltage, -1 if about -thrust axis (propeller handedness)",
 }
 ROTOR_FIELDS: tuple[str, ...] = tuple(ROTOR_UNITS)
+#: Every number's flat name (:meth:`ParamSet.flat_values`) with its unit: FIELDS, STAND_FIELDS, ``main.R`` ...
+FLAT_UNITS: dict[str, str] = {**UNITS, **STAND_UNITS,
+                              **{f"{w}.{k}": u for w in ("main", "tail") for k, u in ROTOR_UNITS.items()}}
 _ROTOR_POSITIVE = ("R", "k_m", "i_max", "J")
 _ROTOR_NON_NEGATIVE = ("L", "b", "c", "kf_fwd", "kf_rev", "kd_fwd", "kd_rev")
 
