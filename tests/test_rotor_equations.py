@@ -62,14 +62,21 @@ def test_steady_speed_matches_the_stand_and_balances_the_shaft(stand):
     assert E.steady_speed(M, -10.0, "tail") == pytest.approx(-float(E.steady_speed(M, 10.0, "tail")))
 
 
-def test_equilibrium_pitch_is_the_thesis_law(stand):
-    """At rest with the main rotor at its steady speed, the pitch balances where sin(theta) = k omega^2."""
+def test_equilibrium_pitch_is_the_gravity_balance(stand):
+    """At rest with one rotor at its steady speed the beam balances where gravity's sin law meets the
+    rotor's torque: r_p kf omega^2 (main thrust) or the tail's drag reaction kd omega^2 (the thesis' two
+    fits sin(theta_eq) = k omega^2)."""
     M = E.StandModel.of(stand)
+    mgh = M.m * M.g * M.h_cm
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
     w = float(E.steady_speed(M, 12.0, "main"))
-    th = np.arcsin(6.364e-6 * w * w)
-    x = np.array([th, 0.0, 0.0, 0.0, w, 0.0])
-    acc = E.derivative(M, x, np.array([12.0, 0.0]), effects=dataclasses.replace(E.ALL_ON, dry_friction=False))
-    assert abs(acc[2]) < 2e-3  # rad/s^2; the seeds' kf is the thesis' k to 4 digits
+    th = np.arcsin(M.r_p * M.kf_fwd_m * w * w / mgh)
+    acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, w, 0.0]), np.array([12.0, 0.0]), effects=smooth)
+    assert abs(acc[2]) < 1e-10 and th > 0.05
+    w = float(E.steady_speed(M, 12.0, "tail"))
+    th = np.arcsin(-M.spin_t * M.kd_fwd_t * w * w / mgh)
+    acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, 0.0, w]), np.array([0.0, 12.0]), effects=smooth)
+    assert abs(acc[2]) < 1e-10 and th > 0.05
 
 
 def test_rk4_converges_to_the_ode(stand):

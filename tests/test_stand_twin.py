@@ -93,7 +93,8 @@ def test_mass_matrix_is_the_analytic_one(stand):
 
 def test_dry_friction_holds_the_yaw(stand):
     """A yaw spin coasts down linearly (Coulomb, the yaw_pulse experiment) and stops; in the twin as in
-    the analytic model, within 1e-5 rad."""
+    the analytic model."""
+    stand = stand.replace_flat({"Dy": 0.0, "Cy": 0.005})  # dry friction alone, whatever the calibration says
     for plant in (MujocoPlant(stand), AnalyticPlant(stand)):
         plant.report_accel = False
         plant.reset([0.0, 0.0, 0.0, 0.6])
