@@ -251,3 +251,16 @@ def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
         a = r.render(0.0, 0.0, rotors=(0.0, 0.0)).copy()
         b = r.render(0.0, 0.0, rotors=(1.2, 0.6)).copy()
     assert (np.abs(a.astype(int) - b).sum(axis=2) > 30).sum() > 5  # the propellers moved in the picture
+
+
+def test_model_xml_of_the_stand_twin_compiles_to_the_same_dynamics(stand):
+    """A log attaches model_xml: every number of the stand twin survives MuJoCo's 6-digit writer."""
+    odd = stand.replace_flat({"Cp": 0.001523456789, "Cy": 0.0050312345678, "main.J": 3.7612345678e-5,
+                              "main.R": 8.41234567, "main.k_m": 0.04212345678, "h_cm": 0.00352345678,
+                              "tail.i_max": 1.987654321, "tail.b": 2.9123456789e-5})
+    m = mujoco.MjModel.from_xml_string(mp.model_xml(odd))
+    ref = mp.build_model(odd)
+    for attr in ("body_mass", "body_inertia", "body_ipos", "body_quat", "body_pos", "dof_damping",
+                 "dof_frictionloss", "dof_solref", "dof_solimp", "jnt_axis", "actuator_gainprm",
+                 "actuator_biasprm", "actuator_forcerange", "actuator_ctrlrange", "actuator_gear", "site_quat"):
+        np.testing.assert_array_equal(getattr(m, attr), getattr(ref, attr), err_msg=attr)

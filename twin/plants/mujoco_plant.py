@@ -232,6 +232,9 @@ _APPLIED_ATTRIBUTES = {
     ("frame", "pos"): "pos",
     ("general", "gear"): "gear", ("general", "ctrlrange"): "ctrlrange",
     ("dcmotor", "ctrlrange"): "ctrlrange",
+    # the stand twin (twin.plants.rotor_model): dry friction, the DC motors' constants and current limit
+    ("joint", "frictionloss"): "frictionloss", ("general", "gainprm"): "gainprm",
+    ("general", "biasprm"): "biasprm", ("general", "forcerange"): "forcerange",
     ("motor", "gear"): "gear", ("motor", "ctrlrange"): "ctrlrange",
     ("key", "qpos"): "qpos", ("key", "qvel"): "qvel", ("key", "ctrl"): "ctrl",
     ("option", "timestep"): "timestep", ("option", "gravity"): "gravity",
@@ -257,7 +260,12 @@ def _restore_precision(xml: str, spec: mujoco.MjSpec) -> str:
             continue
         if owner is None:
             continue
-        for attr, text in elem.attrib.items():
+        if elem.tag == "frame" and "quat" in elem.attrib and owner.alt.type == mujoco.mjtOrientation.mjORIENTATION_ZAXIS:
+            # a frame given by its z axis (the tail rotor's mount): the writer rounds the quaternion it
+            # derives; the axis itself compiles to the original bits
+            del elem.attrib["quat"]
+            elem.set("zaxis", " ".join(repr(float(v)).removesuffix(".0") for v in owner.alt.zaxis))
+        for attr, text in list(elem.attrib.items()):
             spec_attr = _APPLIED_ATTRIBUTES.get((elem.tag, attr))
             if spec_attr is None:
                 continue
