@@ -38,6 +38,10 @@ As in :class:`twin.plants.mujoco_plant.MujocoPlant`:
   (the learning law with ``accel_source = 'true'``), by ``Batch.forward`` (``mj_forward`` in each
   rollout, under the inputs of the step just made).
 
+Parameter sets of rotor fidelity (the stand model, docs/stand-model.md) are refused with one sentence: the
+batch runs the paper-equivalent model only (the stand twin needs the air forces set between physics steps,
+which ``mujoco.batch`` does not call back for); sweeps run such sets as single runs.
+
 Sensors: the realism of a batch is shared by its rollouts (one noise seed, so every rollout sees the
 noise sequence its single run would see). A rollout whose voltages or state stop being finite, whose
 MuJoCo warning counters rise (MuJoCo then resets it to the model's defaults, where the single plant

@@ -10,8 +10,10 @@ callback and Ctrl-C work between blocks, and the summary is computed from the sa
 
 The compiled loop takes a run when every part is one it reproduces exactly (:func:`why_not`):
 
-* plant: :class:`twin.plants.mujoco_plant.MujocoPlant` or :class:`twin.plants.analytic.AnalyticPlant` (any
-  disturbance, rotor lag, encoder counts, differentiated rates, noise: the noise is drawn from the
+* plant: :class:`twin.plants.mujoco_plant.MujocoPlant` (the paper-equivalent twin, or the stand twin of a
+  rotor-fidelity set, whose air forces the C loop sets before every physics step as the plant does) or
+  :class:`twin.plants.analytic.AnalyticPlant` of an ideal set (the analytic stand model runs in Python);
+  any disturbance, rotor lag, encoder counts, differentiated rates, noise (the noise is drawn from the
   plant's own generator, two values per step, as :class:`twin.plants.sensors.SensorModel` draws it);
 * controller: :class:`controllers.learning.LearningController`,
   :class:`controllers.pid.PidController`, :class:`controllers.lqr.LqrController`, alone or with a
