@@ -207,7 +207,10 @@ def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
         th.join(5.0)
         control.close()
     local = run_loop(MujocoPlant(stand), _PD(), ref, 0.3)
-    np.testing.assert_allclose(over.recording.data, local.recording.data, rtol=1e-12, atol=1e-12)
+    # the vehicle's measurements carry no rotor speeds over MAVLink: the local run's rotor channels aside
+    assert local.recording.channels[-2:] == ["rotor.omega_main", "rotor.omega_tail"]
+    assert over.recording.channels == local.recording.channels[:-2]
+    np.testing.assert_allclose(over.recording.data, local.recording.data[:, :-2], rtol=1e-12, atol=1e-12)
     assert np.abs(local.recording["v_p"]).max() > 5.0
 
 
@@ -239,6 +242,8 @@ def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
     res = run_scenario(scenarios.load("case1"), "pid", "mujoco", params="real-aero", duration=1.0)
     rec = res.recording
     assert rec.meta["params_fidelity"] == "rotor"
+    w = rec["rotor.omega_main"]
+    assert np.abs(w).max() > 50.0 and w[0] == 0.0  # the recorded rotor speeds, from rest
     again = render.recording_params(rec)
     assert again.flat_values() == stand.flat_values()
     angles = render.rotor_angles(rec, again, np.array([0.2, 0.5, 0.9]))

@@ -560,19 +560,24 @@ def frame_track(recording, fps: float) -> FrameTrack:
 def rotor_angles(recording, p: ParamSet, times: np.ndarray) -> np.ndarray:
     """Propeller angles (main, tail), rad, at ``times`` for a recording of the stand twin.
 
-    Recordings keep the applied voltages (``v_p``, ``v_y``), not the rotor speeds; the speeds are
-    integrated again from those voltages with the rotors' own equation
-    (:func:`twin.core.rotor_equations.spin_up`: the beam's coupling, below 1e-3 of the speed, left out),
-    and the angles are the running integral of the speeds. For the picture only.
+    The angles are the running integral of the recorded rotor speeds (``rotor.omega_main``,
+    ``rotor.omega_tail``, which a run of the stand twin records). A recording without them (a log from
+    elsewhere) has its speeds integrated again from the applied voltages (``v_p``, ``v_y``) with the rotors'
+    own equation (:func:`twin.core.rotor_equations.spin_up`: the beam's coupling, below 1e-3 of the speed,
+    left out). For the picture only.
     """
     from twin.core import rotor_equations
+    from twin.sim.loop import ROTOR_CHANNELS
 
     t = recording["t"]
-    volts = np.column_stack((recording["v_p"], recording["v_y"]))
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
-    w = rotor_equations.spin_up(rotor_equations.StandModel.of(p), volts, dt)
+    if all(name in recording for name in ROTOR_CHANNELS):
+        w = np.column_stack([recording[name] for name in ROTOR_CHANNELS])
+    else:
+        volts = np.column_stack((recording["v_p"], recording["v_y"]))
+        w = rotor_equations.spin_up(rotor_equations.StandModel.of(p), volts, dt)[:-1]
     angle = np.concatenate([np.zeros((1, 2)), np.cumsum(0.5 * (w[:-1] + w[1:]) * dt, axis=0)])
-    return sample_and_hold(t, angle[1:], times)
+    return sample_and_hold(t, angle, times)
 
 
 def recording_params(recording) -> ParamSet:

@@ -37,9 +37,15 @@ BASE_CHANNELS = (
 )
 
 
-def channels(controller) -> list[str]:
-    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``."""
-    return list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()]
+#: Channels a run on a plant with rotor dynamics (a rotor-fidelity set) adds after the internals: the true
+#: (main, tail) rotor speeds at the sample, rad/s (``Measurement.rotor_speeds``).
+ROTOR_CHANNELS = ("rotor.omega_main", "rotor.omega_tail")
+
+
+def channels(controller, rotors: bool = False) -> list[str]:
+    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``, then
+    :data:`ROTOR_CHANNELS` when the plant reports rotor speeds (``rotors``)."""
+    return list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()] + (list(ROTOR_CHANNELS) if rotors else [])
 
 
 @dataclass
@@ -116,7 +122,7 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     reason = _why_not_compiled(engine, plant, controller, reference)
     controller.reset()
     m = plant.reset(initial_state)
-    names = channels(controller)
+    names = channels(controller, rotors=m.rotor_speeds is not None)
     compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
     meta["loop_engine"] = "compiled" if compiled is not None else "python"
     if compiled is not None:
@@ -236,7 +242,7 @@ def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorde
             applied = [min(max(v, -v_max), v_max) for v in vc]
         dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
         row[:] = [t, *state, *m.angles.tolist(), *m.rates.tolist(), *r0, *r1, *r2, *err, *vc, *applied, *dist,
-                  *internals.values()]
+                  *internals.values(), *(() if m.rotor_speeds is None else m.rotor_speeds.tolist())]
         for r in recorders:
             r.record(row)
         m = m_next

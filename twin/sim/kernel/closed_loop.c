@@ -411,7 +411,7 @@ int aero_sizeof_config(void) { return (int)sizeof(Config); }
 int aero_sizeof_state(void) { return (int)sizeof(State); }
 
 /* Run `nsteps` control periods from sample s->k, writing one row of `ncols` doubles per period
- * (twin.sim.loop.BASE_CHANNELS, then the controller's internals). `noise` holds two angle-noise
+ * (twin.sim.loop.BASE_CHANNELS, then the controller's internals, then the stand twin's rotor speeds). `noise` holds two angle-noise
  * values per period when c->noise is set, `exc` two excitation voltages per period when
  * c->excited is set (twin.sim.excitation.ExcitedController / OpenLoopController: the signal at t). Returns the number of rows written; *status is OK, or
  * the ERR_* code of the period that failed (its row is not written, as in the Python loop). */
@@ -430,6 +430,11 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     memcpy(x, s->x, sizeof x);
     memcpy(ang, s->angles, sizeof ang);
     memcpy(rat, s->rates, sizeof rat);
+    double w0[2] = {0.0, 0.0};  /* the stand twin's rotor speeds at this sample (twin.sim.loop.ROTOR_CHANNELS) */
+    if (c->rotor) {
+      const mjData* d = (const mjData*)c->mj_data;
+      w0[0] = d->qvel[c->r_dof[0]]; w0[1] = d->qvel[c->r_dof[1]];
+    }
     if (c->controller == CTRL_LEARNING) learning_update(c, s, r0, r1, r2, v, internals);
     else if (c->controller == CTRL_PID) pid_update(c, s, r0, v, internals);
     else if (c->controller == CTRL_LQR) lqr_update(c, s, r0, r1, v);
@@ -450,6 +455,7 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     row[17] = v[0]; row[18] = v[1];
     row[19] = s->volts[0]; row[20] = s->volts[1];
     row[21] = s->tau[0]; row[22] = s->tau[1];
+    if (c->rotor) { row[ncols - 2] = w0[0]; row[ncols - 1] = w0[1]; }
   }
   return nsteps;
 }
