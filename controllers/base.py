@@ -9,7 +9,6 @@ estimates, cost) are recorded every step.
 from __future__ import annotations
 
 import dataclasses
-
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -49,6 +48,23 @@ class Controller(Protocol):
 
     def internals(self) -> dict[str, float]:
         """Named scalars worth recording each step; the same keys, in the same order, every call."""
+
+
+@runtime_checkable
+class ResumableController(Controller, Protocol):
+    """A controller whose state a second implementation of its law (the compiled loop) can take over.
+
+    The registered controllers (:mod:`controllers.registry`) implement it; the compiled loop reads
+    and writes a controller only through these two methods and the public attributes of its class
+    (``belief``, ``law``, ``gains``, ``design``, ``config``, ``control_period``).
+    """
+
+    def export_state(self) -> dict:
+        """What carries from one sample to the next, as arrays (copies)."""
+
+    def import_state(self, state: dict) -> None:
+        """Go on from ``state``: keys of :meth:`export_state`, and optionally the last sample as recorded
+        (``internals``: the :meth:`internals` dict; ``v_cmd``: its voltages) for :meth:`internals` to report."""
 
 
 def tunable_values(config, table: dict) -> dict[str, tuple[float, float, float, str]]:

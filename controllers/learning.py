@@ -70,7 +70,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from controllers.stability import StabilityWarning, check_stability
-from twin.core.equations import f_g, scalar_inertia_bias
+from twin.core.equations import inertia_bias
+from twin.core.lanes import FLOATS, lane_of
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
 
@@ -392,8 +393,8 @@ def volts_from_input(K_inv, u):
 
     Written out per row rather than as ``u @ K_inv.T``: a BLAS product may or may not fuse the
     multiply and add depending on the batch shape, so a batch differed from the same rollouts one
-    by one in the last bit; the written-out form rounds the same way for one rollout, a batch and
-    :func:`learning_step_one`.
+    by one in the last bit; the written-out form rounds the same way for one rollout and a batch
+    (:func:`learning_step` writes it out the same way).
     """
     u0, u1 = u[..., 0], u[..., 1]
     return np.stack([K_inv[0, 0] * u0 + K_inv[0, 1] * u1, K_inv[1, 0] * u0 + K_inv[1, 1] * u1], axis=-1)
@@ -409,24 +410,31 @@ def learning_rates(c, e1, e2, alpha_1, alpha_2, alpha_d):
     return alpha_1 * c * e1, alpha_2 * c * e2, -alpha_d * c
 
 
-def euler_update(k1, k2, d_hat, c, e1, e2, law: LawConstants):
-    """One forward-Euler step of Eqs. (15)-(16) over ``law.dt``, then the projection if any.
+def euler_step(k1, k2, d_hat, c, e1, e2, alpha_1, alpha_2, alpha_d, dt: float, box=None, clip=np.clip):
+    """One forward-Euler step of Eqs. (15)-(16) over ``dt`` (s), then the projection if ``box`` is given.
+
+    Works on one axis's floats or on arrays alike. ``box = ((k1_lo, k1_hi), (k2_lo, k2_hi), d_max)``;
+    ``clip(x, lo, hi)`` limits (:attr:`twin.core.lanes.FLOATS.clip` for floats).
 
     Returns
     -------
-    k1, k2, d_hat : ndarray
-        New values (fresh arrays), shapes as the inputs.
+    k1, k2, d_hat
+        The new values.
     """
-    k1_dot, k2_dot, d_dot = learning_rates(c, e1, e2, law.alpha_1, law.alpha_2, law.alpha_d)
-    dt = law.dt
+    k1_dot, k2_dot, d_dot = learning_rates(c, e1, e2, alpha_1, alpha_2, alpha_d)
     k1 = k1 + dt * k1_dot
     k2 = k2 + dt * k2_dot
     d_hat = d_hat + dt * d_dot
-    if law.d_max is not None:
-        k1 = np.clip(k1, *law.k1_box)
-        k2 = np.clip(k2, *law.k2_box)
-        d_hat = np.clip(d_hat, -law.d_max, law.d_max)
+    if box is not None:
+        (lo1, hi1), (lo2, hi2), d_max = box
+        k1, k2, d_hat = clip(k1, lo1, hi1), clip(k2, lo2, hi2), clip(d_hat, -d_max, d_max)
     return k1, k2, d_hat
+
+
+def euler_update(k1, k2, d_hat, c, e1, e2, law: LawConstants):
+    """:func:`euler_step` of both axes as arrays of shape ``(..., 2)`` with the constants of ``law``."""
+    box = None if law.d_max is None else (law.k1_box, law.k2_box, law.d_max)
+    return euler_step(k1, k2, d_hat, c, e1, e2, law.alpha_1, law.alpha_2, law.alpha_d, law.dt, box, np.clip)
 
 
 def filter_coefficient(cutoff_hz: float, dt: float) -> float:
@@ -499,6 +507,9 @@ def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_i
                   angles, rates, r, r_dot, r_ddot, accel=None) -> StepResult:
     """One control sample of the learning law; advances ``state`` in place.
 
+    The law is written once, on per-axis quantities, and evaluated on floats for one rollout
+    (arrays of shape ``(2,)``) or on arrays for a batch (``(n, 2)``): :mod:`twin.core.lanes`.
+
     Parameters
     ----------
     state : LearningState
@@ -517,97 +528,61 @@ def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_i
     StepResult
         Voltages of this sample and the gains, estimate, cost and ``e2_dot`` that produced them.
     """
-    e1, e2 = tracking_errors(r, r_dot, angles, rates)
-    if law.true_accel:
-        e2dot = r_ddot - accel
-    elif state.primed:
-        e2dot = filtered_difference(e2, state.e2_prev, state.e2dot, law.dt, law.beta)
+    lane = lane_of(angles, rates, state.k1)
+    sp = lane.split
+    x1, x2 = sp(angles), sp(rates)
+    r, r_dot, r_ddot = sp(r), sp(r_dot), sp(r_ddot)
+    acc = sp(accel) if law.true_accel else None
+    primed, dt, beta = state.primed, law.dt, law.beta
+    if primed:
+        e2_prev, e2dot_prev, e1f_prev, e2f_prev = sp(state.e2_prev), sp(state.e2dot), sp(state.e1f), sp(state.e2f)
+    k1, k2, d_hat = sp(state.k1), sp(state.k2), sp(state.d_hat)
+    k1_des, k2_des = sp(law.k1_des), sp(law.k2_des)
+    alpha = sp(law.alpha_1), sp(law.alpha_2), sp(law.alpha_d)
+    if law.d_max is None:
+        boxes = (None, None)
     else:
-        e2dot = np.zeros_like(e2)
-    if law.filter_errors:
-        if state.primed:
-            e1f = low_pass(e1, state.e1f, law.beta)
-            e2f = low_pass(e2, state.e2f, law.beta)
-            ce1, ce2 = 0.5 * (e1f + state.e1f), 0.5 * (e2f + state.e2f)  # where the difference is centred
+        (lo1, hi1), (lo2, hi2), dm = (sp(a) for a in law.k1_box), (sp(a) for a in law.k2_box), sp(law.d_max)
+        boxes = tuple(((lo1[i], hi1[i]), (lo2[i], hi2[i]), dm[i]) for i in (0, 1))
+    a1, b1, a2, b2 = inertia_bias(belief, x1[0], x2[0], x2[1], lane)             # Eq. (7), the belief's
+    f, g = (a2 / a1, b2 / b1), (1.0 / a1, 1.0 / b1)
+    out = {k: [None, None] for k in ("u", "c", "e2", "e2dot", "e1f", "e2f", "k1", "k2", "d_hat")}
+    for i in (0, 1):                                                             # pitch, yaw
+        e1, e2 = tracking_errors(r[i], r_dot[i], x1[i], x2[i])                   # Eqs. (8)-(9)
+        if law.true_accel:
+            e2dot = r_ddot[i] - acc[i]
+        elif primed:
+            e2dot = filtered_difference(e2, e2_prev[i], e2dot_prev[i], dt, beta)
         else:
-            e1f, e2f = e1, e2
-            ce1, ce2 = e1, e2
-        state.e1f, state.e2f = e1f, e2f
-    else:
+            e2dot = 0.0 if lane is FLOATS else np.zeros_like(e1)
         ce1, ce2 = e1, e2
-    c = cost(e2dot, ce1, ce2, law.k1_des, law.k2_des)
-    f, g = f_g(belief, np.concatenate((angles, rates), axis=-1))
-    k1, k2, d_hat = state.k1, state.k2, state.d_hat
-    u = control_input(f, g, e1, e2, r_ddot, k1, k2, d_hat)
-    volts = volts_from_input(K_inv, u)
-    state.k1, state.k2, state.d_hat = euler_update(k1, k2, d_hat, c, ce1, ce2, law)
-    state.e2_prev = e2
-    state.e2dot = e2dot
-    state.primed = True
-    return StepResult(volts, u, k1, k2, d_hat, c, e2dot)
-
-
-def learning_step_one(state: LearningState, law: LawConstants, belief: ParamSet, K_inv: np.ndarray,
-                      angles, rates, r, r_dot, r_ddot, accel=None) -> StepResult:
-    """:func:`learning_step` for one rollout (every array of shape ``(2,)``), computed on floats.
-
-    The closed loop runs one rollout at a time, where numpy's per-call overhead on 2-vectors costs
-    several times the arithmetic. This function performs the operations of :func:`learning_step`
-    (and of the helpers it calls) with the same operands in the same order, in IEEE double, so it
-    returns the same bits (``tests/test_learning.py``); :func:`learning_step` stays the reference
-    and the batch form. ``state`` is read and written as arrays, so a change made to it between
-    samples (a live tuning) is seen as before.
-    """
-    (x1p, x1y), (x2p, x2y) = np.asarray(angles, dtype=float).tolist(), np.asarray(rates, dtype=float).tolist()
-    (rp, ry), (rdp, rdy), (rddp, rddy) = (np.asarray(a, dtype=float).tolist() for a in (r, r_dot, r_ddot))
-    e1p, e1y = rp - x1p, ry - x1y
-    e2p, e2y = rdp - x2p, rdy - x2y
-    dt, beta = law.dt, law.beta
-    if law.true_accel:
-        ap, ay = np.asarray(accel, dtype=float).tolist()
-        e2dp, e2dy = rddp - ap, rddy - ay
-    elif state.primed:
-        (pp, py), (yp, yy) = state.e2_prev.tolist(), state.e2dot.tolist()
-        e2dp, e2dy = yp + beta * ((e2p - pp) / dt - yp), yy + beta * ((e2y - py) / dt - yy)
-    else:
-        e2dp = e2dy = 0.0
-    if law.filter_errors:
-        if state.primed:
-            (f1p, f1y), (f2p, f2y) = state.e1f.tolist(), state.e2f.tolist()
-            n1p, n1y = f1p + beta * (e1p - f1p), f1y + beta * (e1y - f1y)
-            n2p, n2y = f2p + beta * (e2p - f2p), f2y + beta * (e2y - f2y)
-            ce1p, ce1y, ce2p, ce2y = 0.5 * (n1p + f1p), 0.5 * (n1y + f1y), 0.5 * (n2p + f2p), 0.5 * (n2y + f2y)
-        else:
-            n1p, n1y, n2p, n2y = e1p, e1y, e2p, e2y
-            ce1p, ce1y, ce2p, ce2y = e1p, e1y, e2p, e2y
-        state.e1f, state.e2f = np.array((n1p, n1y)), np.array((n2p, n2y))
-    else:
-        ce1p, ce1y, ce2p, ce2y = e1p, e1y, e2p, e2y
-    (k1dp, k1dy), (k2dp, k2dy) = law.k1_des.tolist(), law.k2_des.tolist()
-    cp, cy = e2dp + k2dp * ce2p + k1dp * ce1p, e2dy + k2dy * ce2y + k1dy * ce1y
-    a1, b1, a2, b2 = scalar_inertia_bias(belief, x1p, x2p, x2y)
-    fp, fy, gp, gy = a2 / a1, b2 / b1, 1.0 / a1, 1.0 / b1
-    k1 = state.k1.tolist()
-    k2 = state.k2.tolist()
-    dh = state.d_hat.tolist()
-    up = (-fp + k1[0] * e1p + k2[0] * e2p + rddp - dh[0]) / gp
-    uy = (-fy + k1[1] * e1y + k2[1] * e2y + rddy - dh[1]) / gy
+        if law.filter_errors:
+            if primed:   # the cost on low-passed errors, centred where the difference is
+                e1f, e2f = low_pass(e1, e1f_prev[i], beta), low_pass(e2, e2f_prev[i], beta)
+                ce1, ce2 = 0.5 * (e1f + e1f_prev[i]), 0.5 * (e2f + e2f_prev[i])
+            else:
+                e1f, e2f = e1, e2
+            out["e1f"][i], out["e2f"][i] = e1f, e2f
+        c = cost(e2dot, ce1, ce2, k1_des[i], k2_des[i])                          # Eq. (13)
+        out["u"][i] = control_input(f[i], g[i], e1, e2, r_ddot[i], k1[i], k2[i], d_hat[i])   # Eq. (10)
+        out["k1"][i], out["k2"][i], out["d_hat"][i] = euler_step(               # Eqs. (15)-(16)
+            k1[i], k2[i], d_hat[i], c, ce1, ce2, alpha[0][i], alpha[1][i], alpha[2][i], dt, boxes[i], lane.clip)
+        out["c"][i], out["e2"][i], out["e2dot"][i] = c, e2, e2dot
     (m00, m01), (m10, m11) = K_inv.tolist()
-    vp, vy = m00 * up + m01 * uy, m10 * up + m11 * uy
-    (al1p, al1y), (al2p, al2y), (aldp, aldy) = law.alpha_1.tolist(), law.alpha_2.tolist(), law.alpha_d.tolist()
-    nk1 = [k1[0] + dt * (al1p * cp * ce1p), k1[1] + dt * (al1y * cy * ce1y)]
-    nk2 = [k2[0] + dt * (al2p * cp * ce2p), k2[1] + dt * (al2y * cy * ce2y)]
-    ndh = [dh[0] + dt * (-aldp * cp), dh[1] + dt * (-aldy * cy)]
-    if law.d_max is not None:
-        (lo1, hi1), (lo2, hi2) = (b.tolist() for b in law.k1_box), (b.tolist() for b in law.k2_box)
-        dm = law.d_max.tolist()
-        nk1 = [min(max(nk1[i], lo1[i]), hi1[i]) for i in (0, 1)]
-        nk2 = [min(max(nk2[i], lo2[i]), hi2[i]) for i in (0, 1)]
-        ndh = [min(max(ndh[i], -dm[i]), dm[i]) for i in (0, 1)]
-    res = StepResult(np.array((vp, vy)), np.array((up, uy)), state.k1, state.k2, state.d_hat,
-                     np.array((cp, cy)), np.array((e2dp, e2dy)))
-    state.k1, state.k2, state.d_hat = np.array(nk1), np.array(nk2), np.array(ndh)
-    state.e2_prev = np.array((e2p, e2y))
+    up, uy = out["u"]
+    vp, vy = m00 * up + m01 * uy, m10 * up + m11 * uy                            # Eq. (3) inverted
+    if law.filter_errors:
+        state.e1f, state.e2f = lane.join(*out["e1f"]), lane.join(*out["e2f"])
+    cp, cy = out["c"]
+    e2dp, e2dy = out["e2dot"]
+    e2p, e2y = out["e2"]
+    nk1p, nk1y = out["k1"]
+    nk2p, nk2y = out["k2"]
+    ndhp, ndhy = out["d_hat"]
+    res = StepResult(lane.join(vp, vy), lane.join(up, uy), state.k1, state.k2, state.d_hat,
+                     lane.join(cp, cy), lane.join(e2dp, e2dy))
+    state.k1, state.k2, state.d_hat = lane.join(nk1p, nk1y), lane.join(nk2p, nk2y), lane.join(ndhp, ndhy)
+    state.e2_prev = lane.join(e2p, e2y)
     state.e2dot = res.e2dot
     state.primed = True
     return res
@@ -626,6 +601,10 @@ class LearningController:
         Seconds between updates (the Euler step of Eqs. (15)-(16) and the difference step).
     config : LearningConfig, optional
         Defaults to the paper's simulation values.
+    n : int, optional
+        Rollouts of the batch engine: the law then runs on arrays with a leading axis of ``n``
+        (measurements, references broadcast) and :meth:`internals` gives arrays of shape ``(n,)``.
+        None (default) for one run.
 
     Attributes
     ----------
@@ -642,9 +621,11 @@ class LearningController:
 
     name = "learning"
 
-    def __init__(self, belief: ParamSet, control_period: float, config: LearningConfig | None = None):
+    def __init__(self, belief: ParamSet, control_period: float, config: LearningConfig | None = None,
+                 n: int | None = None):
         if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
             raise UserError(f"learning controller: control period must be a positive number of seconds, got {control_period!r}.")
+        self.n = n
         self.belief = belief
         self.control_period = float(control_period)
         self.config = config if config is not None else LearningConfig()
@@ -676,6 +657,35 @@ class LearningController:
         """True for ``accel_source = 'true'``: :meth:`update` reads ``measurement.accel``."""
         return self._law.true_accel
 
+    @property
+    def law(self) -> LawConstants:
+        """The law's constants at this control period (rebuilt by :meth:`set_config`)."""
+        return self._law
+
+    def export_state(self) -> dict:
+        """What the law carries from one sample to the next (:class:`LearningState`'s fields), copies."""
+        s = self._state
+        out = {f: np.array(getattr(s, f), dtype=float) for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f")}
+        out["primed"] = s.primed
+        return out
+
+    def import_state(self, state: dict) -> None:
+        """Go on from ``state``: the keys of :meth:`export_state`, and optionally the last sample as
+        recorded (``internals``: the :meth:`internals` dict, ``v_cmd``: its voltages, ``u``: Eq. (10)'s
+        input), so that :meth:`internals` reports it."""
+        s = self._state
+        for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
+            if f in state:
+                setattr(s, f, np.array(state[f], dtype=float))
+        if "primed" in state:
+            s.primed = bool(state["primed"])
+        i = state.get("internals")
+        if i:
+            a = np.array
+            self._last = StepResult(a(state["v_cmd"], dtype=float), a(state["u"], dtype=float),
+                                    a((i["k_p1"], i["k_y1"])), a((i["k_p2"], i["k_y2"])), a((i["dhat_p"], i["dhat_y"])),
+                                    a((i["c_p"], i["c_y"])), a((i["e2dot_p"], i["e2dot_y"])))
+
     def set_learned(self, quantity: str, axis: str, value: float) -> None:
         """Overwrite one learned quantity mid-run (a live tuning from a ground station).
 
@@ -700,9 +710,10 @@ class LearningController:
 
     def reset(self) -> None:
         """Back to the initial gains and estimate; forget the previous rate error."""
-        self._state = LearningState.initial(self.config)
-        self._last = StepResult(np.zeros(2), np.zeros(2), self._state.k1.copy(), self._state.k2.copy(),
-                                self._state.d_hat.copy(), np.zeros(2), np.zeros(2))
+        shape = () if self.n is None else (self.n,)
+        self._state = LearningState.initial(self.config, shape)
+        z = np.zeros(shape + (2,))
+        self._last = StepResult(z, z, self._state.k1.copy(), self._state.k2.copy(), self._state.d_hat.copy(), z, z)
 
     def update(self, t: float, measurement, reference) -> np.ndarray:
         """Voltages (V_p, V_y) of Eqs. (10) and (3) for this sample; then Eqs. (15)-(16) advance."""
@@ -713,10 +724,8 @@ class LearningController:
             if accel is None:
                 raise UserError("the learning controller's accel_source 'true' needs the plant's true acceleration, "
                                 "which this plant does not report; use accel_source 'filtered-difference'.")
-        one = all(getattr(a, "shape", None) == (2,) for a in (measurement.angles, measurement.rates, r, r_dot, r_ddot))
-        step = learning_step_one if one else learning_step
-        res = step(self._state, self._law, self.belief, self._K_inv,
-                   measurement.angles, measurement.rates, r, r_dot, r_ddot, accel)
+        res = learning_step(self._state, self._law, self.belief, self._K_inv,
+                            measurement.angles, measurement.rates, r, r_dot, r_ddot, accel)
         self._last = res
         return res.volts
 
@@ -727,7 +736,10 @@ class LearningController:
         that sample's cost and ``e2dot_*`` (rad/s^2) its acceleration error.
         """
         s = self._last
-        k1, k2, d, c, e = s.k1.tolist(), s.k2.tolist(), s.d_hat.tolist(), s.c.tolist(), s.e2dot.tolist()
+        if self.n is None:
+            k1, k2, d, c, e = s.k1.tolist(), s.k2.tolist(), s.d_hat.tolist(), s.c.tolist(), s.e2dot.tolist()
+        else:
+            k1, k2, d, c, e = (a.T for a in (s.k1, s.k2, s.d_hat, s.c, s.e2dot))
         return {"k_p1": k1[0], "k_p2": k2[0], "k_y1": k1[1], "k_y2": k2[1], "dhat_p": d[0], "dhat_y": d[1],
                 "c_p": c[0], "c_y": c[1], "e2dot_p": e[0], "e2dot_y": e[1]}
 

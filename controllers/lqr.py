@@ -36,6 +36,7 @@ import numpy as np
 from controllers.base import tunable_values, with_tuned
 from twin.core.equations import inertia
 from twin.core.errors import UserError
+from twin.core.lanes import lane_of
 from twin.core.params import ParamSet
 
 #: Quanser's published AERO LQR weights (NOTES.md; Quanser AERO 2-DOF LQR laboratory).
@@ -260,23 +261,18 @@ def steady_state_offset(belief: ParamSet, K: np.ndarray, torque) -> np.ndarray:
 
 
 def lqr_volts(K, r, r_dot, angles, rates):
-    """``V = K_pos (r - angles) + K_rate (r_dot - rates)`` on arrays of shape ``(..., 2)``, volts.
+    """``V = K_pos (r - angles) + K_rate (r_dot - rates)``, volts, for one rollout or a batch.
 
     ``K`` is the (2, 4) gain of :func:`design_lqr`; pass zeros as ``r_dot`` for the set-point form.
-    The 2x2 products are written out (not ``@``) so one rollout and a batch round alike.
+    Written once on per-axis quantities (floats or arrays, :mod:`twin.core.lanes`); the 2x2
+    products are written out (not ``@``) so one rollout and a batch round alike.
     """
-    e, d = r - angles, r_dot - rates
-    e0, e1, d0, d1 = e[..., 0], e[..., 1], d[..., 0], d[..., 1]
-    return np.stack([(K[0, 0] * e0 + K[0, 1] * e1) + (K[0, 2] * d0 + K[0, 3] * d1),
-                     (K[1, 0] * e0 + K[1, 1] * e1) + (K[1, 2] * d0 + K[1, 3] * d1)], axis=-1)
-
-
-def lqr_volts_one(K, r, r_dot, angles, rates) -> np.ndarray:
-    """:func:`lqr_volts` for one rollout (pairs), on floats: the same operations, the same bits."""
-    (r0, r1), (q0, q1), (a0, a1), (w0, w1) = (np.asarray(x, dtype=float).tolist() for x in (r, r_dot, angles, rates))
-    (k00, k01, k02, k03), (k10, k11, k12, k13) = K.tolist()
+    lane = lane_of(angles, rates)
+    sp = lane.split
+    (r0, r1), (q0, q1), (a0, a1), (w0, w1) = sp(r), sp(r_dot), sp(angles), sp(rates)
+    (k00, k01, k02, k03), (k10, k11, k12, k13) = np.asarray(K, dtype=float).tolist()
     e0, e1, d0, d1 = r0 - a0, r1 - a1, q0 - w0, q1 - w1
-    return np.array(((k00 * e0 + k01 * e1) + (k02 * d0 + k03 * d1), (k10 * e0 + k11 * e1) + (k12 * d0 + k13 * d1)))
+    return lane.join((k00 * e0 + k01 * e1) + (k02 * d0 + k03 * d1), (k10 * e0 + k11 * e1) + (k12 * d0 + k13 * d1))
 
 
 #: Live-tunable parameters of the LQR (``LqrController.tunables``): name -> (config field, index,
@@ -302,14 +298,18 @@ class LqrController:
         Seconds between updates (kept for metadata; the law is static).
     config : LqrConfig, optional
         Quanser's weights by default.
+    n : int, optional
+        Rollouts of the batch engine (arrays with a leading axis of ``n``); None for one run.
     """
 
     name = "lqr"
     needs_accel = False   # feedback of angles and rates only
 
-    def __init__(self, belief: ParamSet, control_period: float, config: LqrConfig | None = None):
+    def __init__(self, belief: ParamSet, control_period: float, config: LqrConfig | None = None,
+                 n: int | None = None):
         if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
             raise UserError(f"LQR controller: control period must be a positive number of seconds, got {control_period!r}.")
+        self.n = n
         self.belief = belief
         self.control_period = float(control_period)
         self.config = config or LqrConfig()
@@ -320,14 +320,18 @@ class LqrController:
     def reset(self) -> None:
         """Nothing to reset: the law has no state."""
 
-    def update(self, t: float, measurement, reference) -> np.ndarray:
-        """``V = K (x_ref - x)`` with the measured angles and rates, volts (unclamped).
+    def export_state(self) -> dict:
+        """Nothing carries between samples: an empty dict."""
+        return {}
 
-        Computed on floats (:func:`lqr_volts_one`), the same bits as :func:`lqr_volts` on arrays.
-        """
+    def import_state(self, state: dict) -> None:
+        """Nothing to take over (the law has no state)."""
+
+    def update(self, t: float, measurement, reference) -> np.ndarray:
+        """``V = K (x_ref - x)`` with the measured angles and rates, volts (unclamped; :func:`lqr_volts`)."""
         r, r_dot, _ = reference
-        return lqr_volts_one(self.design.K, r, r_dot if self.config.reference_rate else (0.0, 0.0),
-                             measurement.angles, measurement.rates)
+        return lqr_volts(self.design.K, r, r_dot if self.config.reference_rate else np.zeros(2),
+                         measurement.angles, measurement.rates)
 
     def tunables(self) -> dict[str, tuple[float, float, float, str]]:
         """The weights of Q and R as live parameters: ``{name: (value, lo, hi, doc)}``.

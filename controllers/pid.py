@@ -33,6 +33,7 @@ import numpy as np
 from controllers.base import tunable_values, with_tuned
 from twin.core.equations import inertia
 from twin.core.errors import UserError
+from twin.core.lanes import lane_of
 from twin.core.params import ParamSet
 
 #: Keys of :meth:`PidController.internals`.
@@ -185,7 +186,9 @@ def design_pid(belief: ParamSet, config: PidConfig | None = None) -> PidGains:
 
 
 def pid_step(gains: PidGains, K, K_inv, v_max: float, dt: float, aw, r, angles, rates, integ):
-    """One sample of the PID law on arrays of shape ``(..., 2)`` (a batch of rollouts or one).
+    """One sample of the PID law, for one rollout (arrays of shape ``(2,)``) or a batch (``(n, 2)``).
+
+    Written once on per-axis quantities, evaluated on floats or arrays (:mod:`twin.core.lanes`).
 
     Parameters
     ----------
@@ -210,30 +213,19 @@ def pid_step(gains: PidGains, K, K_inv, v_max: float, dt: float, aw, r, angles, 
 
     The 2x2 products are written out (not ``@``) so one rollout and a batch round alike.
     """
-    e = r - angles
-    tau = gains.kp * e + integ - gains.kd * rates
-    t0, t1 = tau[..., 0], tau[..., 1]
-    volts = np.stack([K_inv[0, 0] * t0 + K_inv[0, 1] * t1, K_inv[1, 0] * t0 + K_inv[1, 1] * t1], axis=-1)
-    sat = np.clip(volts, -v_max, v_max)
-    s0, s1 = sat[..., 0], sat[..., 1]
-    tau_sat = np.stack([K[0, 0] * s0 + K[0, 1] * s1, K[1, 0] * s0 + K[1, 1] * s1], axis=-1)
-    return volts, integ + dt * (gains.ki * e + aw * (tau_sat - tau))
-
-
-def pid_step_one(gains: PidGains, K, K_inv, v_max: float, dt: float, aw, r, angles, rates, integ):
-    """:func:`pid_step` for one rollout (arrays of shape (2,)), on floats: the same operations, the same bits."""
-    (r0, r1), (a0, a1), (w0, w1) = (np.asarray(x, dtype=float).tolist() for x in (r, angles, rates))
-    i0, i1 = integ.tolist()
-    (kp0, kp1), (ki0, ki1), (kd0, kd1), (aw0, aw1) = gains.kp.tolist(), gains.ki.tolist(), gains.kd.tolist(), aw.tolist()
-    (m00, m01), (m10, m11) = K_inv.tolist()
-    (k00, k01), (k10, k11) = K.tolist()
+    lane = lane_of(angles, integ)
+    sp = lane.split
+    (r0, r1), (a0, a1), (w0, w1), (i0, i1) = sp(r), sp(angles), sp(rates), sp(integ)
+    (kp0, kp1), (ki0, ki1), (kd0, kd1), (aw0, aw1) = sp(gains.kp), sp(gains.ki), sp(gains.kd), sp(aw)
+    (m00, m01), (m10, m11) = np.asarray(K_inv, dtype=float).tolist()
+    (k00, k01), (k10, k11) = np.asarray(K, dtype=float).tolist()
     e0, e1 = r0 - a0, r1 - a1
-    t0, t1 = kp0 * e0 + i0 - kd0 * w0, kp1 * e1 + i1 - kd1 * w1
+    t0, t1 = kp0 * e0 + i0 - kd0 * w0, kp1 * e1 + i1 - kd1 * w1          # decoupled torques, N m
     v0, v1 = m00 * t0 + m01 * t1, m10 * t0 + m11 * t1
-    s0, s1 = min(max(v0, -v_max), v_max), min(max(v1, -v_max), v_max)
-    ts0, ts1 = k00 * s0 + k01 * s1, k10 * s0 + k11 * s1
-    integ_next = np.array((i0 + dt * (ki0 * e0 + aw0 * (ts0 - t0)), i1 + dt * (ki1 * e1 + aw1 * (ts1 - t1))))
-    return np.array((v0, v1)), integ_next
+    s0, s1 = lane.clip(v0, -v_max, v_max), lane.clip(v1, -v_max, v_max)
+    ts0, ts1 = k00 * s0 + k01 * s1, k10 * s0 + k11 * s1                  # what the saturated volts give
+    integ_next = lane.join(i0 + dt * (ki0 * e0 + aw0 * (ts0 - t0)), i1 + dt * (ki1 * e1 + aw1 * (ts1 - t1)))
+    return lane.join(v0, v1), integ_next
 
 
 class PidController:
@@ -246,14 +238,18 @@ class PidController:
     control_period : float
         Seconds between updates (the integration step of the integral).
     config : PidConfig, optional
+    n : int, optional
+        Rollouts of the batch engine (arrays with a leading axis of ``n``); None for one run.
     """
 
     name = "pid"
     needs_accel = False   # feedback of angles and rates only
 
-    def __init__(self, belief: ParamSet, control_period: float, config: PidConfig | None = None):
+    def __init__(self, belief: ParamSet, control_period: float, config: PidConfig | None = None,
+                 n: int | None = None):
         if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
             raise UserError(f"PID controller: control period must be a positive number of seconds, got {control_period!r}.")
+        self.n = n
         self.belief = belief
         self.control_period = float(control_period)
         self.config = config or PidConfig()
@@ -266,19 +262,28 @@ class PidController:
 
     def reset(self) -> None:
         """Integral terms back to zero."""
-        self._integ = np.zeros(2)
-        self._integ_used = np.zeros(2)
+        shape = (2,) if self.n is None else (self.n, 2)
+        self._integ = np.zeros(shape)
+        self._integ_used = np.zeros(shape)
 
     def update(self, t: float, measurement, reference) -> np.ndarray:
-        """Voltages for this sample; the integral then advances one period (with anti-windup).
-
-        Computed on floats (:func:`pid_step_one`), the same bits as :func:`pid_step` on arrays.
-        """
+        """Voltages for this sample (:func:`pid_step`); the integral then advances one period."""
         integ = self._integ
-        volts, self._integ = pid_step_one(self.gains, self._K, self._K_inv, self._v_max, self.control_period,
-                                          self._aw, reference[0], measurement.angles, measurement.rates, integ)
+        volts, self._integ = pid_step(self.gains, self._K, self._K_inv, self._v_max, self.control_period,
+                                      self._aw, reference[0], measurement.angles, measurement.rates, integ)
         self._integ_used = integ
         return volts
+
+    def export_state(self) -> dict:
+        """The integral for the next sample (``integ``) and the one the last sample used (``integ_used``), N m."""
+        return {"integ": self._integ.copy(), "integ_used": self._integ_used.copy()}
+
+    def import_state(self, state: dict) -> None:
+        """Go on from ``state`` (keys of :meth:`export_state`; ``integ_used`` only after a recorded sample)."""
+        if "integ" in state:
+            self._integ = np.array(state["integ"], dtype=float)
+        if state.get("internals") is not None and "integ_used" in state:
+            self._integ_used = np.array(state["integ_used"], dtype=float)
 
     def tunables(self) -> dict[str, tuple[float, float, float, str]]:
         """The pole-placement specification as live parameters: ``{name: (value, lo, hi, doc)}``.
@@ -306,7 +311,7 @@ class PidController:
 
     def internals(self) -> dict[str, float]:
         """Integral terms (N m) that went into the last voltages: ``integ_p``, ``integ_y``."""
-        i = self._integ_used.tolist()
+        i = self._integ_used.tolist() if self.n is None else self._integ_used.T
         return {"integ_p": i[0], "integ_y": i[1]}
 
     def config_dict(self) -> dict:

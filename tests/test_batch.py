@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import controllers.learning as L
-from controllers.lqr import design_lqr, lqr_volts, lqr_volts_one
-from controllers.pid import design_pid, pid_step, pid_step_one
+from controllers.lqr import design_lqr, lqr_volts
+from controllers.pid import design_pid, pid_step
 from twin.core import equations as analytic
 from twin.core import params
 from twin.sim import scenarios
@@ -167,7 +167,7 @@ def test_param_arrays_broadcast_through_the_analytic_model():
         np.testing.assert_allclose(got[i], analytic.rk4_step(p, x[i], v[i], tau[i], 1e-3), rtol=0, atol=1e-15)
 
 
-# -- the single-run fast paths against the array code they replace --------------------------------
+# -- one law, two lanes: floats for one rollout, arrays for a batch, the same numbers -----------------
 def test_scalar_rk4_accel_f_g_equal_the_array_code():
     p = params.load("quanser")
     rng = np.random.default_rng(5)
@@ -188,22 +188,24 @@ def test_scalar_rk4_accel_f_g_equal_the_array_code():
                                  L.LearningConfig(filter_errors=True),
                                  L.LearningConfig(bounds=L.LearningBounds(k1=(1.0, 6.0), k2=(0.5, 3.5), d_max=0.3))],
                          ids=["plain", "true-accel", "filter-errors", "bounds"])
-def test_learning_step_one_equals_learning_step(cfg):
+def test_learning_step_on_one_rollout_equals_it_on_a_batch(cfg):
     p = params.load("paper")
     law, K_inv = L.LawConstants.from_config(cfg, 1e-3), np.linalg.inv(p.K)
-    s1, s2 = L.LearningState.initial(cfg), L.LearningState.initial(cfg)
+    s1, s2 = L.LearningState.initial(cfg), L.LearningState.initial(cfg, (3,))
     rng = np.random.default_rng(6)
     for _ in range(300):
         a, w, r, rd, rdd, acc = (rng.normal(size=2) for _ in range(6))
-        o1 = L.learning_step(s1, law, p, K_inv, a, w, r, rd, rdd, acc)
-        o2 = L.learning_step_one(s2, law, p, K_inv, a, w, r, rd, rdd, acc)
+        o1 = L.learning_step(s1, law, p, K_inv, a, w, r, rd, rdd, acc)          # floats
+        many = lambda v: np.tile(v, (3, 1))  # noqa: E731
+        o2 = L.learning_step(s2, law, p, K_inv, many(a), many(w), r, rd, rdd, many(acc))   # arrays
         for f in ("volts", "u", "k1", "k2", "d_hat", "c", "e2dot"):
-            np.testing.assert_allclose(getattr(o2, f), getattr(o1, f), rtol=1e-15, atol=0, err_msg=f)
+            for i in range(3):
+                np.testing.assert_allclose(getattr(o2, f)[i], getattr(o1, f), rtol=1e-15, atol=0, err_msg=f)
     for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
-        np.testing.assert_allclose(getattr(s2, f), getattr(s1, f), rtol=1e-15, atol=0, err_msg=f)
+        np.testing.assert_allclose(getattr(s2, f)[1], getattr(s1, f), rtol=1e-15, atol=0, err_msg=f)
 
 
-def test_pid_and_lqr_scalar_forms_equal_the_array_forms():
+def test_pid_and_lqr_on_one_rollout_equal_them_on_a_batch():
     p = params.load("paper")
     g = design_pid(p)
     aw = 1.0 / g.tracking_time_s
@@ -215,10 +217,10 @@ def test_pid_and_lqr_scalar_forms_equal_the_array_forms():
     lq = lqr_volts(K, r, rd, a, w)
     assert (np.abs(volts) > p.v_max).any()
     for i in range(200):
-        v1, n1 = pid_step_one(g, p.K, np.linalg.inv(p.K), p.v_max, 1e-3, aw, r[i], a[i], w[i], integ[i])
+        v1, n1 = pid_step(g, p.K, np.linalg.inv(p.K), p.v_max, 1e-3, aw, r[i], a[i], w[i], integ[i])
         np.testing.assert_allclose(v1, volts[i], rtol=1e-15, atol=0)
         np.testing.assert_allclose(n1, nxt[i], rtol=1e-15, atol=0)
-        np.testing.assert_allclose(lqr_volts_one(K, r[i], rd[i], a[i], w[i]), lq[i], rtol=1e-15, atol=0)
+        np.testing.assert_allclose(lqr_volts(K, r[i], rd[i], a[i], w[i]), lq[i], rtol=1e-15, atol=0)
 
 
 def test_mujoco_rollout_threads_do_not_change_the_result():

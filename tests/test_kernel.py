@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.factory import make_controller
+from controllers.registry import make_controller
 from controllers.learning import LearningBounds, LearningConfig
 from controllers.lqr import LqrConfig
 from controllers.pid import PidConfig
@@ -154,13 +154,16 @@ def test_the_pid_integral_is_left_as_the_python_loop_leaves_it():
     np.testing.assert_array_equal(ca._integ, cb._integ)
 
 
-def test_the_c_row_layout_is_the_loops():
+def test_the_c_row_layout_is_the_row_schema():
+    """The C is compiled with twin.sim.rows' layout (-DROW_*), and the library reports what it was given."""
+    from twin.sim import rows
+    from twin.sim.kernel.build import load, row_flags
     from twin.sim.kernel.loop import ROW_BASE, _V_CMD
-    from twin.sim.loop import BASE_CHANNELS
-    assert ROW_BASE == len(BASE_CHANNELS)
-    assert list(BASE_CHANNELS[_V_CMD]) == ["v_cmd_p", "v_cmd_y"]
-    src = (ROOT / "twin" / "sim" / "kernel" / "closed_loop.c").read_text()
-    assert f"double* internals = row + {ROW_BASE};" in src
+    assert ROW_BASE == len(rows.BASE_CHANNELS) == load().aero_row_base()
+    assert list(rows.BASE_CHANNELS[_V_CMD]) == ["v_cmd_p", "v_cmd_y"]
+    flags = dict(f[2:].split("=") for f in row_flags())
+    assert {int(flags["ROW_" + c.upper()]) for c in rows.BASE_CHANNELS} == set(range(len(rows.BASE_CHANNELS)))
+    assert int(flags["ROW_V_CMD_P"]) == rows.INDEX["v_cmd_p"] and int(flags["ROW_BASE"]) == rows.N_BASE
 
 
 def test_recorders_without_a_block_method_get_every_row():

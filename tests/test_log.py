@@ -30,7 +30,7 @@ from twin.core.errors import UserError
 from twin.io.log import McapRecorder, read_log, read_recording, recover
 from twin.io.log.reader import chunk_records, decompress
 from twin.io.log.schemas import CHANNELS_KEY, place, row_topics
-from twin.sim.loop import BASE_CHANNELS
+from twin.sim.rows import BASE_CHANNELS
 
 ROOT = Path(__file__).resolve().parents[1]
 CTRL = ["ctrl.k_p1", "ctrl.k_p2", "ctrl.k_y1", "ctrl.k_y2", "ctrl.dhat_p", "ctrl.dhat_y", "ctrl.c"]
@@ -158,7 +158,7 @@ def test_summary_statistics_and_crcs_as_the_mcap_package_reads_them(small_log):
                   "/aero/controller", "/aero/link", "/aero/other", "/tf"):
         assert counts[topic] == len(rows), topic
     assert counts["/log"] == len(events) and counts["/aero/scene"] == 1
-    assert names == ["aero-twin", "aero-twin.core.recording", "aero-twin.end"]
+    assert names == ["aero-twin", "aero-twin.recording", "aero-twin.end"]
     assert summary.statistics.message_end_time == int(round(rows[-1, 0] * 1e9))
     assert [m.log_time for m in state] == [int(round(t * 1e9)) for t in rows[:, 0]]
     assert [m.sequence for m in state] == list(range(len(rows)))

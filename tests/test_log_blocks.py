@@ -20,7 +20,7 @@ from mcap.stream_reader import StreamReader
 from conftest import sigkill_logging_child
 from twin.io.log import McapRecorder, read_log, read_recording, recover
 from twin.io.log.reader import chunk_records, decompress
-from twin.sim.loop import BASE_CHANNELS
+from twin.sim.rows import BASE_CHANNELS
 from twin.core.recording import MemoryRecorder, record_block
 
 ROOT = Path(__file__).resolve().parents[1]

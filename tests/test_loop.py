@@ -7,7 +7,8 @@ import pytest
 
 from twin.core import params
 from twin.plants.analytic import AnalyticPlant
-from twin.sim.loop import BASE_CHANNELS, run_loop
+from twin.sim.loop import run_loop
+from twin.sim.rows import BASE_CHANNELS
 from twin.core.reference import AxisSignal, Reference
 from twin.core.recording import MemoryRecorder
 

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pytest
 
-from controllers.factory import make_controller
+from controllers.registry import make_controller
 from twin.core import params as paramsets
 from twin.sim.loop import run_loop
 from twin.io.mavlink import protocol as P

@@ -251,7 +251,8 @@ def test_acceleration_disturbance_torque_is_the_mass_matrix_at_the_current_state
     mp.reset(X0)
     for _ in range(30):
         mp.step([4.0, -3.0])
-    torque = mp._accel_to_torque(d)
+    from twin.plants.base import disturbance_torque
+    torque = disturbance_torque(mp.disturbance, mp.t, p, mp.pitch, np.zeros(2))
     import mujoco
     mujoco.mj_forward(mp.model, mp.data)
     np.testing.assert_allclose(torque, mass_matrix(mp.model, mp.data, mp.axes) @ d, rtol=1e-14, atol=1e-18)

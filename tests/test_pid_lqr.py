@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controllers.base import Controller
-from controllers.factory import NAMES, make_controller
+from controllers.registry import NAMES, make_controller
 from controllers.learning import LearningConfig
 from controllers.lqr import (CareError, LqrConfig, LqrController, design_lqr, linearize, solve_care,
                              steady_state_offset)

@@ -167,61 +167,34 @@ def peer_system(sc, truth, belief):
 
     State (15): plant ``(theta, psi, theta_dot, psi_dot)``, the law's ``k1``, ``k2``, ``d_hat`` (2
     each), the previous rate error and acceleration-error filter (2 each), and a "primed" flag.
-    Inputs (6): ``r``, ``r_dot``, ``r_ddot`` (pitch, yaw). Output: the plant state. The update is
-    written directly in numpy, as a python-control user would: Eq. (10) and (3) on the belief, RK4
-    of Eqs. (1)-(2) on the truth with the voltages clamped and the acceleration disturbance as
-    ``M(q) d``, then the Euler steps of Eqs. (15)-(16).
+    Inputs (6): ``r``, ``r_dot``, ``r_ddot`` (pitch, yaw). Output: the plant state. The update calls
+    the project's own law (:func:`controllers.learning.learning_step`), disturbance
+    (:func:`twin.plants.base.disturbance_torque`) and integrator (:func:`twin.core.equations.rk4_step`),
+    as a python-control user of the package would: the peer measures python-control's loop around the
+    shipped code, not a copy of it.
     """
     import control
 
-    from controllers.learning import filter_coefficient
+    from controllers.learning import LawConstants, LearningState, learning_step
+    from twin.core.equations import rk4_step
+    from twin.plants.base import disturbance_torque
 
     cfg, dt = sc.learning, sc.control_period
     if cfg.accel_source != "filtered-difference" or cfg.filter_errors or cfg.bounds is not None:
         raise ValueError("the peer implements the plain filtered-difference law only")
-    beta = filter_coefficient(cfg.accel_filter_hz, dt)
-    k1des = np.array([cfg.pitch.k1_des, cfg.yaw.k1_des])
-    k2des = np.array([cfg.pitch.k2_des, cfg.yaw.k2_des])
-    al1 = np.array([cfg.pitch.alpha_1, cfg.yaw.alpha_1])
-    al2 = np.array([cfg.pitch.alpha_2, cfg.yaw.alpha_2])
-    ald = np.array([cfg.pitch.alpha_d, cfg.yaw.alpha_d])
+    law = LawConstants.from_config(cfg, dt)
     Kb_inv = np.linalg.inv(belief.K)
-    Kt = truth.K
-    d = sc.disturbance
-    dist = np.array([d.pitch, d.yaw]) if d.active else np.zeros(2)
-
-    def model(p, th, thd, psd):
-        s, c = np.sin(th), np.cos(th)
-        ml2 = p.m * p.l_cm ** 2
-        a1, b1 = p.Jp + ml2, p.Jy + ml2 * c * c
-        a2 = -p.m * p.g * p.l_cm * c - p.Ksp * th - p.Dp * thd - ml2 * psd * psd * s * c
-        b2 = -p.Dy * psd + 2.0 * ml2 * psd * thd * s * c
-        return a1, b1, a2, b2
-
-    def xdot(x, torque):
-        a1, b1, a2, b2 = model(truth, x[0], x[2], x[3])
-        return np.array([x[2], x[3], (torque[0] + a2) / a1, (torque[1] + b2) / b1])
+    d, v_max, zeros = sc.disturbance, truth.v_max, np.zeros(2)
 
     def update(t, x, u, params):
         q = x[0:4]
-        k1, k2, dh, e2_prev, y_prev, primed = x[4:6], x[6:8], x[8:10], x[10:12], x[12:14], x[14]
-        r, rd, rdd = u[0:2], u[2:4], u[4:6]
-        e1, e2 = r - q[0:2], rd - q[2:4]
-        e2dot = y_prev + beta * ((e2 - e2_prev) / dt - y_prev) if primed > 0.5 else np.zeros(2)
-        c = e2dot + k2des * e2 + k1des * e1
-        a1, b1, a2, b2 = model(belief, q[0], q[2], q[3])
-        f, g = np.array([a2 / a1, b2 / b1]), np.array([1.0 / a1, 1.0 / b1])
-        volts = Kb_inv @ ((-f + k1 * e1 + k2 * e2 + rdd - dh) / g)
-        volts = np.clip(volts, -truth.v_max, truth.v_max)
-        ta1, tb1, _, _ = model(truth, q[0], q[2], q[3])
-        torque = Kt @ volts + (np.array([ta1, tb1]) * dist if t >= d.start_s else 0.0)
-        h1 = xdot(q, torque)
-        h2 = xdot(q + 0.5 * dt * h1, torque)
-        h3 = xdot(q + 0.5 * dt * h2, torque)
-        h4 = xdot(q + dt * h3, torque)
-        q_next = q + dt / 6.0 * (h1 + 2 * h2 + 2 * h3 + h4)
-        return np.concatenate([q_next, k1 + dt * al1 * c * e1, k2 + dt * al2 * c * e2, dh - dt * ald * c,
-                               e2, e2dot, [1.0]])
+        st = LearningState(k1=x[4:6].copy(), k2=x[6:8].copy(), d_hat=x[8:10].copy(), e2_prev=x[10:12].copy(),
+                           e2dot=x[12:14].copy(), e1f=zeros, e2f=zeros, primed=bool(x[14] > 0.5))
+        res = learning_step(st, law, belief, Kb_inv, q[0:2], q[2:4], u[0:2], u[2:4], u[4:6])
+        volts = np.clip(res.volts, -v_max, v_max)
+        tau = disturbance_torque(d, t, truth, lambda: float(q[0]), zeros)
+        q_next = rk4_step(truth, q, volts, tau, dt)
+        return np.concatenate([q_next, st.k1, st.k2, st.d_hat, st.e2_prev, st.e2dot, [1.0]])
 
     def output(t, x, u, params):
         return x[0:4]
@@ -321,7 +294,7 @@ def batch(steps_by_n: dict[int, int], repeats: int = 1) -> dict:
 # -- controllers -------------------------------------------------------------------------------------
 def controller_updates(seconds: float, repeats: int) -> dict:
     """Microseconds per ``update()`` of each controller over the measurements of a Case I run."""
-    from controllers.factory import make_controller
+    from controllers.registry import NAMES, make_controller
     from twin.core.measurement import Measurement
 
     sc, truth, belief = _case1()
@@ -332,7 +305,7 @@ def controller_updates(seconds: float, repeats: int) -> dict:
                                                                                      rec["meas_psi_dot"]], 1))]
     refs = [sc.reference.at(t) for t in rec.t]
     out = {}
-    for name in ("learning", "pid", "lqr"):
+    for name in NAMES:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ctrl = make_controller(name, belief, sc.control_period, learning=sc.learning)

@@ -188,7 +188,7 @@ def run_job(job: Job) -> tuple[tuple, dict]:
 
 def _single_runs(job: Job) -> dict:
     """The figures of each draw of ``job``, one compiled single run each, stacked as the batch's."""
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.sim.loop import run_loop
     from twin.plants.mujoco_plant import MujocoWarningError
     from twin.plants.registry import make_plant

@@ -49,7 +49,7 @@ from twin.core import params as paramsets
 from twin.sim.excitation import Chirp, ExcitedController, OpenLoopController, Steps
 from twin.sim.loop import run_loop
 from twin.plants.mujoco_plant import AxisMap, build_model, mass_matrix
-from twin.plants.registry import make_plant
+from twin.plants.registry import KINDS as PLANT_KINDS, make_plant
 from twin.core.reference import AxisSignal, Reference
 from twin.plants.sensors import AERO_ENCODER_COUNTS, Realism
 from twin.core.units import deg, rad
@@ -395,7 +395,7 @@ class ProfileResult:
         h = PHYSICS_STEPS_S
         mj, an, geo = (self.runs[("mujoco", h[0])], self.runs[("analytic", h[0])], self.runs[("geometry", h[0])])
         conv = {}
-        for kind in ("mujoco", "analytic"):
+        for kind in PLANT_KINDS:
             fine = self.runs[(kind, h[-1])]
             errs = [_max_angle_diff(self.runs[(kind, hh)], fine) for hh in h[:-1]]
             conv[kind] = {"physics_dt_s": list(h[:-1]), "max_angle_error_vs_finest_rad": errs,
@@ -424,7 +424,7 @@ def run_profile(profile: Profile, steps=PHYSICS_STEPS_S) -> ProfileResult:
     p = paramsets.load(profile.params)
     res = ProfileResult(profile)
     for h in steps:
-        for kind in ("mujoco", "analytic"):
+        for kind in PLANT_KINDS:
             plant = make_plant(kind, p, control_period=CONTROL_PERIOD_S, physics_dt=h)
             res.runs[(kind, h)] = fly(profile, plant, p)
     geo = RotorGeometryPlant(p, control_period=CONTROL_PERIOD_S, physics_dt=steps[0])
@@ -441,7 +441,7 @@ def order_probe(profile: Profile, steps=ORDER_PROBE_STEPS_S) -> dict:
     """Each plant's observed convergence order at steps coarse enough for it to show (:data:`ORDER_PROBE_STEPS_S`)."""
     p = paramsets.load(profile.params)
     out = {"profile": profile.describe(), "control_period_s": steps[0], "physics_dt_s": list(steps)}
-    for kind in ("mujoco", "analytic"):
+    for kind in PLANT_KINDS:
         runs = [fly(profile, make_plant(kind, p, control_period=steps[0], physics_dt=h), p) for h in steps]
         errs = [_max_angle_diff(r, runs[-1]) for r in runs[:-1]]
         out[kind] = {"max_angle_error_vs_finest_rad": errs, "observed_order": observed_order(errs[0], errs[1])}
@@ -461,7 +461,7 @@ def closed_loop_cases(cases=("case1", "case2", "case3"), controller: str = "lear
     for name in cases:
         sc = scenarios.load(name)
         runs = {kind: run_scenario(sc, controller, kind, duration=duration).recording
-                for kind in ("mujoco", "analytic")}
+                for kind in PLANT_KINDS}
         arr = {k: np.column_stack([r.t, r["theta"], r["psi"], r["theta_dot"], r["psi_dot"]]) for k, r in runs.items()}
         out[name] = {"controller": controller, "params": sc.params, "duration_s": float(arr["mujoco"][-1, 0]),
                      "realistic_sensors": not sc.realism.ideal,
@@ -644,7 +644,7 @@ def make_checks(instant: dict, profiles: list, closed_loop: dict) -> list[dict]:
         checks.append(_check(f"{r.profile.name}.trajectory_vs_rotor_geometry", v, GEOMETRY_TRAJECTORY_TOL_RAD,
                              v <= GEOMETRY_TRAJECTORY_TOL_RAD,
                              "MuJoCo against analytic+cos(theta) along the profile, rad"))
-        for kind in ("mujoco", "analytic"):
+        for kind in PLANT_KINDS:
             e = s["convergence"][kind]["max_angle_error_vs_finest_rad"][0]
             checks.append(_check(f"{r.profile.name}.{kind}_converged_at_1ms", e, CONVERGED_TOL_RAD,
                                  e <= CONVERGED_TOL_RAD, "1 ms against 0.25 ms, max angle difference, rad"))

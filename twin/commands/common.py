@@ -8,9 +8,11 @@ from twin.core import params
 
 from twin.sim import scenarios
 from twin.core.errors import UserError
+from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
-CONTROLLER_CHOICES = ("learning", "pid", "lqr")
+#: ``--controller`` choices: the registered controllers.
+CONTROLLER_CHOICES = CONTROLLER_NAMES
 
 
 def add_scenario(p: argparse.ArgumentParser, default: str | None = "case1") -> None:

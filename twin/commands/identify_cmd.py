@@ -11,6 +11,7 @@ from twin.analysis import identify
 
 from twin.core import params
 from twin.core.errors import UserError
+from twin.plants.registry import KINDS as PLANT_KINDS
 
 
 def register(sub) -> None:
@@ -44,7 +45,7 @@ def register(sub) -> None:
 def _truth(meta: dict):
     """The plant's parameters a simulated run recorded (None for a hardware log)."""
     vals = meta.get("params_values") if isinstance(meta, dict) else None
-    if not isinstance(vals, dict) or meta.get("plant") not in ("mujoco", "analytic"):
+    if not isinstance(vals, dict) or meta.get("plant") not in PLANT_KINDS:
         return None
     out = dict(vals)
     if all(isinstance(vals.get(k), (int, float)) for k in ("m", "g", "l_cm")):

@@ -8,7 +8,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from twin.sim import scenarios
-from twin.commands.common import add_engine_option
+from twin.commands.common import PLANT_KINDS, add_engine_option
 from twin.core.errors import UserError
 from twin.sim.experiment import CONTROLLERS, margins_dict, run_scenario
 from twin.core.outputs import out_dir
@@ -31,7 +31,7 @@ def register(sub) -> None:
         epilog="Example:\n  aero-twin reproduce --out out/reproduce\n  aero-twin reproduce --duration 10 --out /tmp/quick",
     )
     p.add_argument("--out", default="out/reproduce", metavar="DIR", help="output directory (default: %(default)s)")
-    p.add_argument("--plant", default="mujoco", choices=("mujoco", "analytic"),
+    p.add_argument("--plant", default="mujoco", choices=PLANT_KINDS,
                    help="the plant the cases run on (default: %(default)s)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="shorten every run (default: the paper's 60 s)")

@@ -1,7 +1,9 @@
 """The paper's analytic model, Eqs. (1)-(2), and a fixed-step RK4 integrator.
 
 State ``x = (theta, psi, theta_dot, psi_dot)`` in rad and rad/s; inputs ``V = (V_p, V_y)`` in volts.
-Every function works on one state (shape ``(4,)``) or a batch (shape ``(..., 4)``) by broadcasting.
+Every function works on one state (shape ``(4,)``) or a batch (shape ``(..., 4)``). The formulas are
+written once, on per-axis quantities (:func:`inertia_bias`, :func:`accel_lanes`, :func:`rk4_lanes`),
+and evaluated on Python floats for one state or on arrays for a batch (:mod:`twin.core.lanes`).
 
 The model, as implemented::
 
@@ -26,53 +28,108 @@ Two decisions differ from the equations as printed (see ``../shared/paper/NOTES.
 disturbance ``d`` of Eq. (7) is an angular acceleration; a plant turns it into
 ``tau = (a1 d_p, b1 d_y)``.
 
-Integrator error (measured, ``tests/test_analytic.py``): over 10 s of a chirp-driven motion with the
-input held for 40 ms, RK4 against SciPy's DOP853 at rtol 1e-12 is off by 1.1e-8 at a 40 ms step,
-6.8e-10 at 20 ms, 4.2e-11 at 10 ms and 6.9e-14 (round-off) at the twin's 1 ms: fourth order, a ratio
-of 16 per halving.
+The integrator's error against a high-order reference is measured in ``tests/test_analytic.py`` and
+quoted in docs/validation.md.
 """
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
+from twin.core.lanes import ARRAYS, FLOATS, lane_of
 from twin.core.params import ParamSet
+
+
+# -- the formulas, once: per-axis quantities on floats (one state) or arrays (a batch) -------------
+def inertia_bias(p: ParamSet, th, thd, psd, lane=FLOATS):
+    """``(a1, b1, a2, b2)`` of Eqs. (1)-(2) at pitch ``th`` (rad), rates ``thd``, ``psd`` (rad/s).
+
+    ``a1``, ``b1`` are the mass matrix's diagonal (kg m^2); ``a2``, ``b2`` gravity, stiffness,
+    friction and velocity-product torques (N m). ``lane`` says what the quantities are
+    (:data:`twin.core.lanes.FLOATS` or :data:`~twin.core.lanes.ARRAYS`); the parameters may be
+    arrays too (per-rollout parameters of the batch engine).
+    """
+    s, c = lane.sin(th), lane.cos(th)
+    ml2 = p.m * p.l_cm**2
+    a1 = p.Jp + ml2
+    b1 = p.Jy + ml2 * c * c
+    a2 = -p.m * p.g * p.l_cm * c - p.Ksp * th - p.Dp * thd - ml2 * psd * psd * s * c
+    b2 = -p.Dy * psd + 2.0 * ml2 * psd * thd * s * c
+    return a1, b1, a2, b2
+
+
+def torques(p: ParamSet, vp, vy, tau_p=0.0, tau_y=0.0):
+    """Generalized torques ``K @ V + tau`` of Eq. (3), N m, for voltages ``vp``, ``vy`` (V).
+
+    Written out per row rather than as a matrix product: a BLAS product may fuse the multiply and
+    add (FMA) or not depending on the batch shape; the written-out form rounds the same way for one
+    state and a batch.
+    """
+    return vp * p.Kpp + vy * p.Kpy + tau_p, vp * p.Kyp + vy * p.Kyy + tau_y
+
+
+def accel_lanes(p: ParamSet, th, thd, psd, up, uy, lane=FLOATS):
+    """``(theta_ddot, psi_ddot)`` under the generalized torques ``(up, uy)`` (N m), rad/s^2."""
+    a1, b1, a2, b2 = inertia_bias(p, th, thd, psd, lane)
+    return (up + a2) / a1, (uy + b2) / b1
+
+
+def rk4_lanes(p: ParamSet, x, up, uy, dt: float, lane=FLOATS):
+    """One classical Runge-Kutta step of ``x = (theta, psi, theta_dot, psi_dot)`` with the torques held.
+
+    ``(up, uy)`` is ``K @ V + tau``, N m; ``dt`` in s. Returns the new four quantities. The
+    dynamics do not depend on psi, so its intermediate stages are not formed.
+    """
+    th, ps, thd, psd = x
+    h = 0.5 * dt
+    a1p, a1y = accel_lanes(p, th, thd, psd, up, uy, lane)
+    t2, td2, pd2 = th + h * thd, thd + h * a1p, psd + h * a1y
+    a2p, a2y = accel_lanes(p, t2, td2, pd2, up, uy, lane)
+    t3, td3, pd3 = th + h * td2, thd + h * a2p, psd + h * a2y
+    a3p, a3y = accel_lanes(p, t3, td3, pd3, up, uy, lane)
+    t4, td4, pd4 = th + dt * td3, thd + dt * a3p, psd + dt * a3y
+    a4p, a4y = accel_lanes(p, t4, td4, pd4, up, uy, lane)
+    w = dt / 6.0
+    return (th + w * (thd + 2.0 * td2 + 2.0 * td3 + td4),
+            ps + w * (psd + 2.0 * pd2 + 2.0 * pd3 + pd4),
+            thd + w * (a1p + 2.0 * a2p + 2.0 * a3p + a4p),
+            psd + w * (a1y + 2.0 * a2y + 2.0 * a3y + a4y))
+
+
+# -- the same formulas on arrays of states ---------------------------------------------------------
+def _split_tau(lane, tau):
+    if np.ndim(tau) == 0:
+        t = float(tau)
+        return t, t
+    return lane.split(tau)
+
+
+def _full(a, like):
+    """``a`` (a number or an array) as an array of the shape of ``like``."""
+    return np.broadcast_to(np.asarray(a, dtype=float), np.shape(like)).copy()
 
 
 def inertia(p: ParamSet, theta):
     """Diagonal of the mass matrix, ``(a1, b1)``, kg m^2; same shape as ``theta`` on each."""
-    ml2 = p.m * p.l_cm**2
-    c = np.cos(theta)
-    a1 = np.full_like(np.asarray(theta, dtype=float), p.Jp + ml2)
-    b1 = p.Jy + ml2 * c * c
-    return a1, b1
+    th = np.asarray(theta, dtype=float)
+    a1, b1, _, _ = inertia_bias(p, th, 0.0, 0.0, ARRAYS)
+    b1 = np.asarray(b1, dtype=float)
+    shape = np.broadcast_shapes(np.shape(a1), b1.shape)
+    return _full(a1, np.empty(shape)), _full(b1, np.empty(shape))
 
 
 def bias(p: ParamSet, x):
     """The paper's ``(a2, b2)``: gravity, stiffness, friction and velocity-product torques, N m."""
     x = np.asarray(x, dtype=float)
-    th, thd, psd = x[..., 0], x[..., 2], x[..., 3]
-    s, c = np.sin(th), np.cos(th)
-    ml2 = p.m * p.l_cm**2
-    a2 = -p.m * p.g * p.l_cm * c - p.Ksp * th - p.Dp * thd - ml2 * psd * psd * s * c
-    b2 = -p.Dy * psd + 2.0 * ml2 * psd * thd * s * c
+    _, _, a2, b2 = inertia_bias(p, x[..., 0], x[..., 2], x[..., 3], ARRAYS)
     return a2, b2
 
 
 def input_torque(p: ParamSet, volts):
-    """Generalized torque of the rotors, ``K @ V`` (Eq. (3)), N m; shape ``(..., 2)``.
-
-    Written out per row (``Kpp V_p + Kpy V_y``, ``Kyp V_p + Kyy V_y``) rather than as ``V @ K.T``:
-    a BLAS matrix product may fuse the multiply and add (FMA) or not depending on the batch shape,
-    which made a batch of states differ from the same states one by one in the last bit; the
-    written-out form rounds the same way for one state, a batch, and the scalar fast path below.
-    It also broadcasts over per-rollout parameter arrays (:mod:`twin.sim.batch`).
-    """
+    """Generalized torque of the rotors, ``K @ V`` (Eq. (3)), N m; shape ``(..., 2)`` (:func:`torques`)."""
     v = np.asarray(volts, dtype=float)
-    vp, vy = v[..., 0], v[..., 1]
-    return np.stack([vp * p.Kpp + vy * p.Kpy, vp * p.Kyp + vy * p.Kyy], axis=-1)
+    return np.stack(torques(p, v[..., 0], v[..., 1]), axis=-1)
 
 
 def f_g(p: ParamSet, x):
@@ -86,31 +143,20 @@ def f_g(p: ParamSet, x):
         ``(1/a1, 1/b1)``, 1/(kg m^2); ``u = K @ V`` is the transformed input of Eq. (3).
     """
     x = np.asarray(x, dtype=float)
-    if x.shape == (4,):
-        th, _, thd, psd = x.tolist()
-        a1, b1, a2, b2 = scalar_inertia_bias(p, th, thd, psd)
-        return np.array((a2 / a1, b2 / b1)), np.array((1.0 / a1, 1.0 / b1))
-    a1, b1 = inertia(p, x[..., 0])
-    a2, b2 = bias(p, x)
-    f = np.stack([a2 / a1, b2 / b1], axis=-1)
-    g = np.stack([1.0 / a1, 1.0 / b1], axis=-1)
-    return f, g
+    lane = lane_of(x)
+    th, _, thd, psd = lane.split(x)
+    a1, b1, a2, b2 = inertia_bias(p, th, thd, psd, lane)
+    return lane.join(a2 / a1, b2 / b1), lane.join(1.0 / a1, 1.0 / b1)
 
 
 def accel(p: ParamSet, x, volts, tau=0.0):
-    """Angular accelerations ``(theta_ddot, psi_ddot)``, rad/s^2, of Eqs. (1)-(2) plus ``tau``."""
+    """Angular accelerations ``(theta_ddot, psi_ddot)``, rad/s^2, of Eqs. (1)-(2) plus ``tau`` (N m)."""
     x = np.asarray(x, dtype=float)
-    if x.shape == (4,):
-        v = np.asarray(volts, dtype=float)
-        t = np.asarray(tau, dtype=float)
-        if v.shape == (2,) and t.shape in ((), (2,)):
-            th, _, thd, psd = x.tolist()
-            up, uy = _torques(p, v.tolist(), t.tolist())
-            return np.array(_accel_scalar(p, th, thd, psd, up, uy))
-    a1, b1 = inertia(p, x[..., 0])
-    a2, b2 = bias(p, x)
-    u = input_torque(p, volts) + tau
-    return np.stack([(u[..., 0] + a2) / a1, (u[..., 1] + b2) / b1], axis=-1)
+    lane = lane_of(x, np.asarray(volts), np.asarray(tau) if np.ndim(tau) else None)
+    th, _, thd, psd = lane.split(x)
+    vp, vy = lane.split(volts)
+    up, uy = torques(p, vp, vy, *_split_tau(lane, tau))
+    return lane.join(*accel_lanes(p, th, thd, psd, up, uy, lane))
 
 
 def derivative(p: ParamSet, x, volts, tau=0.0):
@@ -120,25 +166,12 @@ def derivative(p: ParamSet, x, volts, tau=0.0):
 
 
 def rk4_step(p: ParamSet, x, volts, tau, dt: float):
-    """One classical Runge-Kutta step of length ``dt`` (s) with inputs held over the step.
-
-    One state (shape ``(4,)``) with one input takes a scalar fast path (:func:`rk4_scalar`) that
-    performs the same floating-point operations in the same order as the array code below, so the
-    two give the same bits (``tests/test_analytic.py``); the array code is the reference and the
-    path for batches.
-    """
+    """One RK4 step (:func:`rk4_lanes`) of length ``dt`` (s) with the inputs held: one state or a batch."""
     x = np.asarray(x, dtype=float)
-    if x.shape == (4,):
-        v = np.asarray(volts, dtype=float)
-        t = np.asarray(tau, dtype=float)
-        if v.shape == (2,) and t.shape in ((), (2,)):
-            up, uy = _torques(p, v.tolist(), t.tolist())
-            return np.array(rk4_scalar(p, tuple(x.tolist()), up, uy, dt))
-    k1 = derivative(p, x, volts, tau)
-    k2 = derivative(p, x + 0.5 * dt * k1, volts, tau)
-    k3 = derivative(p, x + 0.5 * dt * k2, volts, tau)
-    k4 = derivative(p, x + dt * k3, volts, tau)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    lane = lane_of(x, np.asarray(volts), np.asarray(tau) if np.ndim(tau) else None)
+    vp, vy = lane.split(volts)
+    up, uy = torques(p, vp, vy, *_split_tau(lane, tau))
+    return lane.join(*rk4_lanes(p, lane.split(x), up, uy, dt, lane))
 
 
 def simulate(p: ParamSet, x0, volts_fn, duration: float, dt: float = 1e-3, tau_fn=None):
@@ -171,63 +204,3 @@ def simulate(p: ParamSet, x0, volts_fn, duration: float, dt: float = 1e-3, tau_f
         x = rk4_step(p, x, np.asarray(volts_fn(t), dtype=float), tau, dt)
         out[i + 1] = x
     return np.arange(n + 1) * dt, out
-
-
-# -- scalar fast path: one state as Python floats --------------------------------------------------
-# The closed loop advances one state at a time, where numpy's per-call overhead on 4-vectors costs
-# about 10x the arithmetic. These functions repeat the array formulas above operation for operation
-# (same operands, same order, IEEE double throughout, sin/cos from the C library as numpy's), so
-# they give the same bits; tests/test_analytic.py checks them against the array code.
-
-def scalar_inertia_bias(p: ParamSet, th: float, thd: float, psd: float) -> tuple[float, float, float, float]:
-    """``(a1, b1, a2, b2)`` of :func:`inertia` and :func:`bias` for one state given as floats.
-
-    ``th`` = theta (rad), ``thd``, ``psd`` = theta_dot, psi_dot (rad/s); kg m^2 and N m, the same bits
-    as the array functions.
-    """
-    s, c = math.sin(th), math.cos(th)
-    ml2 = p.m * p.l_cm**2
-    a1 = p.Jp + ml2
-    b1 = p.Jy + ml2 * c * c
-    a2 = -p.m * p.g * p.l_cm * c - p.Ksp * th - p.Dp * thd - ml2 * psd * psd * s * c
-    b2 = -p.Dy * psd + 2.0 * ml2 * psd * thd * s * c
-    return a1, b1, a2, b2
-
-
-def _torques(p: ParamSet, volts, tau) -> tuple[float, float]:
-    """``K @ V + tau`` for one input (a pair of floats) and ``tau`` (a float or a pair), N m."""
-    vp, vy = volts
-    up = vp * p.Kpp + vy * p.Kpy
-    uy = vp * p.Kyp + vy * p.Kyy
-    if isinstance(tau, float):
-        return up + tau, uy + tau
-    return up + tau[0], uy + tau[1]
-
-
-def _accel_scalar(p: ParamSet, th: float, thd: float, psd: float, up: float, uy: float) -> tuple[float, float]:
-    """``(theta_ddot, psi_ddot)`` for one state under the generalized torques ``(up, uy)``, rad/s^2."""
-    a1, b1, a2, b2 = scalar_inertia_bias(p, th, thd, psd)
-    return (up + a2) / a1, (uy + b2) / b1
-
-
-def rk4_scalar(p: ParamSet, x: tuple, up: float, uy: float, dt: float) -> tuple[float, float, float, float]:
-    """One RK4 step of one state ``x = (theta, psi, theta_dot, psi_dot)`` (floats) with the torques held.
-
-    ``(up, uy)`` is ``K @ V + tau``, N m. Returns the new state as a tuple of floats; equal bit for
-    bit to :func:`rk4_step` on the same state as an array.
-    """
-    th, ps, thd, psd = x
-    h = 0.5 * dt
-    # The dynamics do not depend on psi, so its intermediate stages are not formed.
-    a1p, a1y = _accel_scalar(p, th, thd, psd, up, uy)
-    t2, td2, pd2 = th + h * thd, thd + h * a1p, psd + h * a1y
-    a2p, a2y = _accel_scalar(p, t2, td2, pd2, up, uy)
-    t3, td3, pd3 = th + h * td2, thd + h * a2p, psd + h * a2y
-    a3p, a3y = _accel_scalar(p, t3, td3, pd3, up, uy)
-    t4, td4, pd4 = th + dt * td3, thd + dt * a3p, psd + dt * a3y
-    a4p, a4y = _accel_scalar(p, t4, td4, pd4, up, uy)
-    w = dt / 6.0
-    return (th + w * (thd + 2.0 * td2 + 2.0 * td3 + td4),
-            ps + w * (psd + 2.0 * pd2 + 2.0 * pd3 + pd4),
-            thd + w * (a1p + 2.0 * a2p + 2.0 * a3p + a4p),
-            psd + w * (a1y + 2.0 * a2y + 2.0 * a3y + a4y))

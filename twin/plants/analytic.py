@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from twin.core.equations import _accel_scalar, _torques, rk4_scalar
+from twin.core.equations import accel_lanes, rk4_lanes, torques
 from twin.plants.base import SimulatedPlant
+
 
 class AnalyticPlant(SimulatedPlant):
     """Eqs. (1)-(2) integrated by RK4, behind the Plant interface.
@@ -21,24 +20,25 @@ class AnalyticPlant(SimulatedPlant):
         self._x = np.array(x0, dtype=float)
 
     def _advance(self, volts, tau, n_steps):
-        # Integrated as four floats (rk4_scalar: the same bits as rk4_step on the array).
+        # Integrated as four floats (twin.core.lanes.FLOATS): numpy's overhead on a 4-vector would
+        # cost several times the arithmetic.
         p, dt = self.params, self.physics_dt
-        up, uy = _torques(p, volts.tolist(), tau.tolist())
+        up, uy = torques(p, *volts.tolist(), *tau.tolist())
         x = tuple(self._x.tolist())
         for _ in range(n_steps):
-            x = rk4_scalar(p, x, up, uy, dt)
+            x = rk4_lanes(p, x, up, uy, dt)
         self._x = np.array(x)
+
+    def _import_x(self, x):
+        self._x = x.copy()
+
+    def _pitch(self):
+        return float(self._x[0])
 
     def _state(self):
         return self._x.copy()
 
-    def _accel_to_torque(self, d):
-        p = self.params
-        ml2 = p.m * p.l_cm**2
-        c = math.cos(float(self._x[0]))
-        return np.array([(p.Jp + ml2) * d[0], (p.Jy + ml2 * c * c) * d[1]])
-
     def _accel(self):
         th, _, thd, psd = self._x.tolist()
-        up, uy = _torques(self.params, self._volts.tolist(), self._tau.tolist())
-        return np.array(_accel_scalar(self.params, th, thd, psd, up, uy))
+        up, uy = torques(self.params, *self._volts.tolist(), *self._tau.tolist())
+        return np.array(accel_lanes(self.params, th, thd, psd, up, uy))

@@ -20,7 +20,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from twin.core.equations import inertia_bias
 from twin.core.errors import UserError
+from twin.core.lanes import lane_of
 from twin.core.measurement import Measurement
 from twin.core.params import ParamSet
 from twin.plants.sensors import Realism, RotorLag, SensorModel
@@ -49,6 +51,27 @@ class Plant(Protocol):
 
     def close(self) -> None:
         """Release the plant; a real one leaves its outputs at 0 V."""
+
+
+@runtime_checkable
+class SimulatedPlantInterface(Plant, Protocol):
+    """What a simulated plant adds to :class:`Plant`, for the loop and for a second implementation of it.
+
+    Attributes
+    ----------
+    report_accel : bool
+        Whether :meth:`step` computes the true acceleration (``Measurement.accel``); the closed loop
+        sets it from the controller's ``needs_accel`` (:class:`controllers.base.Controller`), since
+        on the MuJoCo twin it costs a forward pass a step.
+    """
+
+    report_accel: bool
+
+    def export_state(self) -> dict:
+        """Everything that carries from one control period to the next (arrays and numbers)."""
+
+    def import_state(self, state: dict) -> None:
+        """Go on from a state of :meth:`export_state` (the compiled loop hands back what it ran)."""
 
 
 @dataclass(frozen=True)
@@ -116,11 +139,68 @@ def check_authority(p: ParamSet, dist: Disturbance) -> str | None:
             f"the run goes ahead but cannot reject it (NOTES.md: the paper's '0.5 N m' read as a torque).")
 
 
+def disturbance_torque(d: Disturbance, t: float, p: ParamSet, pitch, zeros: np.ndarray) -> np.ndarray:
+    """The generalized disturbance torque over the period starting at ``t`` (s), N m.
+
+    An ``acceleration`` disturbance ``d`` becomes ``M(q) d`` with the analytic mass matrix
+    (:func:`twin.core.equations.inertia_bias`: ``diag(Jp + m l^2, Jy + m l^2 cos^2 theta)``), which
+    MuJoCo's own agrees with to round-off (models/README.md) and which needs no forward pass.
+    ``pitch()`` gives the pitch now, rad (a float, or an array for a batch, whose ``p`` may hold
+    per-rollout arrays); it is called only when needed. ``zeros`` is the torque when the disturbance
+    is off (its shape is the result's).
+    """
+    if not (d.active and t >= d.start_s):
+        return zeros
+    if d.kind == "torque":
+        return np.broadcast_to(d.vector, zeros.shape).copy()
+    theta = pitch()
+    lane = lane_of(np.asarray(theta)[..., None])
+    a1, b1, _, _ = inertia_bias(p, theta, 0.0, 0.0, lane)
+    return lane.join(a1 * d.pitch, b1 * d.yaw)
+
+
+def advance_held(v: np.ndarray, tau: np.ndarray, lag: RotorLag, n_substeps: int, advance) -> np.ndarray:
+    """Advance one control period with ``v`` (V) and ``tau`` (N m) held; returns the applied voltages.
+
+    With a rotor lag the effective voltage changes every physics step, so the physics advances one
+    step at a time through it; without, all ``n_substeps`` at once. ``advance(volts, tau, n_steps)``
+    is the plant's integrator.
+    """
+    if lag.active:
+        for _ in range(n_substeps):
+            applied = lag.step(v)
+            advance(applied, tau, 1)
+        return applied.copy()
+    advance(v, tau, n_substeps)
+    return v
+
+
+def check_periods(control_period: float, physics_dt: float | None) -> tuple[float, int]:
+    """``(physics_dt, n_substeps)`` for a control period that is a whole number of physics steps (s).
+
+    Raises
+    ------
+    UserError
+        For a non-positive or non-finite period or step, or a period that is not a whole number of steps.
+    """
+    if not (math.isfinite(control_period) and control_period > 0):
+        raise UserError(f"control period must be a positive number of seconds, got {control_period}.")
+    physics_dt = control_period if physics_dt is None else physics_dt
+    if not (math.isfinite(physics_dt) and physics_dt > 0):
+        raise UserError(f"physics time step must be a positive number of seconds, got {physics_dt}.")
+    n = control_period / physics_dt
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+        raise UserError(
+            f"the control period {control_period:g} s is not a whole number of physics steps of {physics_dt:g} s."
+        )
+    return float(physics_dt), int(round(n))
+
+
 class SimulatedPlant:
     """Shared machinery of the simulated plants: clamp, lag, disturbance, sensors, time.
 
     Subclasses implement :meth:`_set_state`, :meth:`_advance`, :meth:`_state`,
-    :meth:`_accel_to_torque` and :meth:`_accel`.
+    :meth:`_pitch` and :meth:`_accel` (and :meth:`_import_x` where the state lives in this object).
 
     The true acceleration (``Measurement.accel``) is computed only while :attr:`report_accel` is
     true. It is true for a new plant, so a plant used on its own reports it as it always did;
@@ -142,20 +222,11 @@ class SimulatedPlant:
 
     def __init__(self, params: ParamSet, control_period: float = 1e-3, physics_dt: float | None = None,
                  disturbance: Disturbance | None = None, realism: Realism | None = None):
-        if not (math.isfinite(control_period) and control_period > 0):
-            raise UserError(f"control period must be a positive number of seconds, got {control_period}.")
-        physics_dt = control_period if physics_dt is None else physics_dt
-        if not (math.isfinite(physics_dt) and physics_dt > 0):
-            raise UserError(f"physics time step must be a positive number of seconds, got {physics_dt}.")
-        n = control_period / physics_dt
-        if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
-            raise UserError(
-                f"the control period {control_period:g} s is not a whole number of physics steps of {physics_dt:g} s."
-            )
+        physics_dt, n_substeps = check_periods(control_period, physics_dt)
         self.params = params
         self.control_period = float(control_period)
-        self.physics_dt = float(physics_dt)
-        self.n_substeps = int(round(n))
+        self.physics_dt = physics_dt
+        self.n_substeps = n_substeps
         self.v_max = params.v_max
         self.disturbance = disturbance or Disturbance()
         self.realism = realism or Realism()
@@ -197,20 +268,8 @@ class SimulatedPlant:
             raise ValueError(f"plant received non-finite voltages {[vp, vy]}")
         lim = self.v_max
         v = np.array((min(max(vp, -lim), lim), min(max(vy, -lim), lim)))
-        t0 = self.t
-        d = self.disturbance
-        if d.active and t0 >= d.start_s:
-            tau = d.vector if d.kind == "torque" else self._accel_to_torque(d.vector)
-        else:
-            tau = np.zeros(2)
-        if self.realism.rotor_tau_s > 0.0:
-            for _ in range(self.n_substeps):
-                applied = self._lag.step(v)
-                self._advance(applied, tau, 1)
-            applied = applied.copy()
-        else:
-            applied = v
-            self._advance(applied, tau, self.n_substeps)
+        tau = disturbance_torque(self.disturbance, self.t, self.params, self._pitch, np.zeros(2))
+        applied = advance_held(v, tau, self._lag, self.n_substeps, self._advance)
         self._step_index += 1
         self._volts = applied
         self._tau = tau
@@ -220,6 +279,35 @@ class SimulatedPlant:
 
     def close(self) -> None:
         pass
+
+    # -- the state a second implementation of the loop (the compiled loop) takes over ------------
+    def export_state(self) -> dict:
+        """Everything that carries from one control period to the next, as arrays and numbers.
+
+        Keys: ``step_index``, ``x`` (true state), ``volts``, ``tau`` (the last period's inputs),
+        ``lag_v`` (rotor lag), ``prev_angles`` and ``rate`` (sensor model). :meth:`import_state`
+        of the result leaves the plant where it was.
+        """
+        return {"step_index": self._step_index, "x": self._state(), "volts": self._volts.copy(),
+                "tau": self._tau.copy(), "lag_v": self._lag.v.copy(), **self._sensors.export_state()}
+
+    def import_state(self, state: dict) -> None:
+        """Go on from ``state`` (keys of :meth:`export_state`), e.g. after the compiled loop ran a block."""
+        self._step_index = int(state["step_index"])
+        self._volts, self._tau = np.array(state["volts"], dtype=float), np.array(state["tau"], dtype=float)
+        self._lag.v = np.array(state["lag_v"], dtype=float)
+        self._sensors.import_state(state)
+        self._import_x(np.array(state["x"], dtype=float))
+
+    @property
+    def sensors(self) -> SensorModel:
+        """The sensor model (its constants: ``resolution``, ``alpha``; its noise stream: ``noise(k)``)."""
+        return self._sensors
+
+    @property
+    def lag(self) -> RotorLag:
+        """The rotor lag (``active``, ``beta``)."""
+        return self._lag
 
     # -- what a subclass provides --------------------------------------------------------------
     def _set_state(self, x0: np.ndarray) -> None:
@@ -233,9 +321,13 @@ class SimulatedPlant:
         """True (theta, psi, theta_dot, psi_dot) now, a fresh array."""
         raise NotImplementedError
 
-    def _accel_to_torque(self, d: np.ndarray) -> np.ndarray:
-        """Generalized torque ``M(q) d`` that produces the angular acceleration ``d`` now."""
+    def _pitch(self) -> float:
+        """True pitch now, rad (for the disturbance's ``M(q) d``)."""
         raise NotImplementedError
+
+    def _import_x(self, x: np.ndarray) -> None:
+        """Take over the true state ``x`` when the physics lives outside this object (the compiled
+        loop steps MuJoCo's own MjData, so the MuJoCo twin already has it)."""
 
     def _accel(self) -> np.ndarray | None:
         """True angular acceleration at the current state under the last inputs, rad/s^2."""

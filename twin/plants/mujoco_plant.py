@@ -337,8 +337,6 @@ class MujocoPlant(SimulatedPlant):
         self.axes = AxisMap.of(self.model)
         self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
         self._no_warnings = bytes(self._warnings.nbytes)
-        ml2 = params.m * params.l_cm ** 2     # the analytic inertias (see _accel_to_torque)
-        self._ml2, self._a1, self._jy = ml2, params.Jp + ml2, params.Jy
         # The hot path works on plain ints and cached array views: fancy indexing with the AxisMap
         # arrays and MjData's attribute lookups cost more than the 2-dof physics between them.
         self._iq = (int(self.axes.qpos[0]), int(self.axes.qpos[1]))
@@ -397,15 +395,8 @@ class MujocoPlant(SimulatedPlant):
             raise MujocoWarningError(f"MuJoCo state became non-finite at t = {self.data.time:.6g} s: {list(x)}")
         return np.array(x)
 
-    def _accel_to_torque(self, acc):
-        # M(q) @ acc at the current state, with the analytic mass matrix (twin.core.equations.inertia, as
-        # the batch engine does): diag(Jp + m l^2, Jy + m l^2 cos^2 theta). MuJoCo's own qM agrees
-        # with it to 8e-16 relative (off-diagonal below 1e-18, models/README.md), and unlike qM it
-        # needs no forward pass: after mj_step with RK4, qM is from an intermediate stage, and a
-        # forward pass per step only for this would cost what skipping _accel saves.
-        a0, a1 = np.asarray(acc, dtype=float).tolist()
-        c = math.cos(self._qpos[self._iq[0]])
-        return np.array((self._a1 * a0, (self._jy + self._ml2 * c * c) * a1))
+    def _pitch(self):
+        return self._qpos[self._iq[0]]
 
     def _accel(self):
         # The acceleration at the current state under the inputs still held in ctrl / qfrc_applied.

@@ -63,6 +63,9 @@ class Realism:
 class SensorModel:
     """Turns true angles and rates into measured ones, one control period at a time.
 
+    Works on one rollout (arrays of shape ``(2,)``) or a batch (``(n, 2)``) alike: a batch shares
+    one noise stream, so every rollout sees the noise its single run would see.
+
     Parameters
     ----------
     realism : Realism
@@ -74,11 +77,12 @@ class SensorModel:
         self.realism = realism
         self.dt = dt
         self._rng = np.random.default_rng(realism.seed)
+        #: Encoder resolution (pitch, yaw), rad per count; None for exact angles.
+        self.resolution = None
         if realism.encoder_counts is not None:
-            self._resolution = 2.0 * math.pi / np.asarray(realism.encoder_counts, dtype=float)
-        else:
-            self._resolution = None
-        self._alpha = 1.0 - math.exp(-2.0 * math.pi * realism.rate_filter_hz * dt)
+            self.resolution = 2.0 * math.pi / np.asarray(realism.encoder_counts, dtype=float)
+        #: Coefficient of the rate filter, ``1 - exp(-2 pi f_c dt)``.
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * realism.rate_filter_hz * dt)
         self._prev_angles = None
         self._rate = np.zeros(2)
 
@@ -88,26 +92,42 @@ class SensorModel:
         meas = self._angles(angles)
         self._prev_angles = meas
         self._rate = np.array(rates, dtype=float)
-        return meas, self._rate.copy() if self.realism.rate_from_encoder else np.array(rates, dtype=float)
+        return meas, self._rate.copy()
 
     def measure(self, angles, rates) -> tuple[np.ndarray, np.ndarray]:
         """Measured ``(angles, rates)`` for the true ones at this sample."""
         meas = self._angles(angles)
         if self.realism.rate_from_encoder:
             raw = (meas - self._prev_angles) / self.dt
-            self._rate = self._rate + self._alpha * (raw - self._rate)
+            self._rate = self._rate + self.alpha * (raw - self._rate)
             out_rates = self._rate.copy()
         else:
             out_rates = np.array(rates, dtype=float)
         self._prev_angles = meas
         return meas, out_rates
 
+    def noise(self, k: int) -> np.ndarray:
+        """The next ``k`` samples' angle noise, shape (k, 2), rad: what ``k`` measurements would draw.
+
+        For the compiled loop, which adds them itself; the stream goes on from there.
+        """
+        return self._rng.normal(0.0, self.realism.noise_std_rad, size=(k, 2))
+
+    def export_state(self) -> dict:
+        """What carries from one sample to the next: the last measured angles and the filtered rate."""
+        return {"prev_angles": np.array(self._prev_angles, dtype=float), "rate": np.array(self._rate, dtype=float)}
+
+    def import_state(self, state: dict) -> None:
+        """Go on from a state of :meth:`export_state`."""
+        self._prev_angles = np.array(state["prev_angles"], dtype=float)
+        self._rate = np.array(state["rate"], dtype=float)
+
     def _angles(self, angles) -> np.ndarray:
         a = np.array(angles, dtype=float)
         if self.realism.noise_std_rad > 0.0:
             a = a + self._rng.normal(0.0, self.realism.noise_std_rad, size=2)
-        if self._resolution is not None:
-            a = np.round(a / self._resolution) * self._resolution
+        if self.resolution is not None:
+            a = np.round(a / self.resolution) * self.resolution
         return a
 
 
@@ -120,17 +140,23 @@ class RotorLag:
         Time constant, s; 0 passes the input through.
     dt : float
         Step over which the commanded voltage is held, s.
+    shape : tuple of int
+        ``(2,)`` for one rollout, ``(n, 2)`` for a batch.
     """
 
-    def __init__(self, tau_s: float, dt: float):
-        self._beta = 1.0 if tau_s <= 0.0 else 1.0 - math.exp(-dt / tau_s)
-        self.v = np.zeros(2)
+    def __init__(self, tau_s: float, dt: float, shape: tuple = (2,)):
+        #: True when there is a lag (``tau_s > 0``).
+        self.active = tau_s > 0.0
+        #: ``1 - exp(-dt / tau_s)``: the fraction of the gap closed in one step (1 without lag).
+        self.beta = 1.0 if tau_s <= 0.0 else 1.0 - math.exp(-dt / tau_s)
+        self.shape = tuple(shape)
+        self.v = np.zeros(self.shape)
 
     def reset(self) -> None:
         """Rotors at rest."""
-        self.v = np.zeros(2)
+        self.v = np.zeros(self.shape)
 
     def step(self, v_cmd: np.ndarray) -> np.ndarray:
         """Effective voltage at the end of a step with ``v_cmd`` held."""
-        self.v = self.v + self._beta * (v_cmd - self.v)
+        self.v = self.v + self.beta * (v_cmd - self.v)
         return self.v

@@ -312,6 +312,18 @@ class ExcitedController:
         out["exc_y"] = float(self._last[1])
         return out
 
+    def export_state(self) -> dict:
+        """The wrapped controller's state (the signal is a function of time alone)."""
+        return self.base.export_state()
+
+    def import_state(self, state: dict) -> None:
+        """The wrapped controller's state; the last signal value from ``internals`` (``exc_p``, ``exc_y``)."""
+        i = state.get("internals")
+        if i:
+            self._last = np.array((i["exc_p"], i["exc_y"]))
+            state = {**state, "internals": {k: v for k, v in i.items() if k not in ("exc_p", "exc_y")}}
+        self.base.import_state(state)
+
     def config_dict(self) -> dict:
         inner = self.base.config_dict() if hasattr(self.base, "config_dict") else {"controller": self.base.name}
         return {**inner, "excitation": self.signal.to_dict()}
@@ -336,6 +348,16 @@ class OpenLoopController:
 
     def internals(self) -> dict[str, float]:
         return {"exc_p": float(self._last[0]), "exc_y": float(self._last[1])}
+
+    def export_state(self) -> dict:
+        """Nothing carries between samples: an empty dict."""
+        return {}
+
+    def import_state(self, state: dict) -> None:
+        """The last signal value from ``internals`` (``exc_p``, ``exc_y``), if given."""
+        i = state.get("internals")
+        if i:
+            self._last = np.array((i["exc_p"], i["exc_y"]))
 
     def config_dict(self) -> dict:
         return {"controller": self.name, "excitation": self.signal.to_dict()}

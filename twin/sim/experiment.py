@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, replace
 
-from controllers.factory import make_controller
+from controllers.registry import NAMES, make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
@@ -19,7 +19,8 @@ from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
 from twin.plants.sensors import Realism
 
-CONTROLLERS = ("learning", "pid", "lqr")
+#: The registered controllers, in order (what ``compare`` and ``reproduce`` run).
+CONTROLLERS = NAMES
 
 
 @dataclass

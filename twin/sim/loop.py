@@ -6,9 +6,8 @@ parts plugged in. Data flows one way each step::
 
     plant -> measurement -> controller -> volts -> plant      (recorders listening)
 
-Row ``k`` of a recording is the sample at ``t_k = k * control_period``: the state there, the
-reference there, the voltages the controller chose there (held over ``[t_k, t_k+1)``), the
-disturbance over that interval, and the controller's internals after its update.
+Row ``k`` of a recording is the sample at ``t_k = k * control_period`` (:mod:`twin.sim.rows` has
+the layout).
 """
 
 from __future__ import annotations
@@ -23,24 +22,7 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.recording import MemoryRecorder, Recording, record_block
 from twin.core.summary import summarize
-
-#: Channels every run records, in row order, before the controller's internals (``ctrl.*``).
-BASE_CHANNELS = (
-    "t",
-    "theta", "psi", "theta_dot", "psi_dot",                      # true state (NaN where unknown)
-    "meas_theta", "meas_psi", "meas_theta_dot", "meas_psi_dot",  # what the controller saw
-    "ref_theta", "ref_psi", "ref_theta_dot", "ref_psi_dot", "ref_theta_ddot", "ref_psi_ddot",
-    "err_theta", "err_psi",                                      # reference minus true (or measured) angle
-    "v_cmd_p", "v_cmd_y",                                        # controller output, V
-    "v_p", "v_y",                                                # applied: clamped (and lagged), V
-    "dist_p", "dist_y",                                          # generalized disturbance torque, N m
-)
-
-
-def channels(controller) -> list[str]:
-    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``."""
-    return list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()]
-
+from twin.sim.rows import BASE_CHANNELS, base_row, channels  # noqa: F401  (BASE_CHANNELS: re-exported)
 
 @dataclass
 class LoopResult:
@@ -119,14 +101,6 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     names = channels(controller)
     compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
     meta["loop_engine"] = "compiled" if compiled is not None else "python"
-    if compiled is not None:
-        # A recorder that writes in the loop's thread (the MCAP log of a simulated run) does so to
-        # spare the Python loop a GIL convoy with its writer thread. The compiled loop holds no GIL
-        # during a block, so there the writer thread encodes and compresses on another core while
-        # the loop runs: +4-6 % of a 30-s Case I run instead of +24-39 % (docs/logs.md).
-        for r in recorders:
-            if getattr(r, "writes_in_loop", None) is True:
-                r.writes_in_loop = False
     for r in all_rec:
         r.begin(names, meta)
     completed = False
@@ -205,13 +179,16 @@ def _run_compiled(compiled, n: int, recorders, progress) -> None:
         compiled.sync(last)
 
 
-def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorders, progress) -> None:
-    """Run ``n`` steps one at a time in Python from the measurement ``m`` (the reference path)."""
+def closed_loop_steps(plant, controller, reference, m, n: int, on_step, progress=None) -> None:
+    """The closed loop itself: ``n`` control periods from the measurement ``m``, one at a time.
+
+    Each period: the reference at ``t``, the controller's voltages and internals, the plant's step;
+    then ``on_step(k, t, m, ref, v_cmd, internals, m_next)`` records it. One run (:func:`run_loop`'s
+    Python path, whose ``on_step`` writes a row) and a batch of rollouts
+    (:func:`twin.sim.batch.run_batch`, whose ``on_step`` accumulates per-rollout figures) are this
+    loop with different parts plugged in; the compiled loop is its checked copy in C.
+    """
     dt = plant.control_period
-    row = np.empty(n_columns)
-    nan4 = [math.nan] * 4
-    nan2 = [math.nan] * 2
-    v_max = plant.v_max
     every = max(1, n // 100)
     for k in range(n):
         t = k * dt
@@ -219,6 +196,20 @@ def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorde
         v_cmd = np.asarray(controller.update(t, m, ref), dtype=float)
         internals = controller.internals()
         m_next = plant.step(v_cmd)
+        on_step(k, t, m, ref, v_cmd, internals, m_next)
+        m = m_next
+        if progress is not None and k % every == 0:
+            progress(k / n)
+
+
+def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorders, progress) -> None:
+    """Run ``n`` steps one at a time in Python from the measurement ``m`` (the reference path)."""
+    row = np.empty(n_columns)
+    nan4 = [math.nan] * 4
+    nan2 = [math.nan] * 2
+    v_max = plant.v_max
+
+    def record(k, t, m, ref, v_cmd, internals, m_next):
         # The row is assembled as one list of floats and written in one assignment: a dozen
         # slice assignments of 2-vectors cost twice as much. Same values, same order.
         r0, r1, r2 = (np.asarray(a, dtype=float).tolist() for a in ref)
@@ -235,10 +226,9 @@ def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorde
         else:
             applied = [min(max(v, -v_max), v_max) for v in vc]
         dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
-        row[:] = [t, *state, *m.angles.tolist(), *m.rates.tolist(), *r0, *r1, *r2, *err, *vc, *applied, *dist,
-                  *internals.values()]
+        row[:] = base_row(t, state, m.angles.tolist(), m.rates.tolist(), (r0, r1, r2), err, vc, applied, dist) \
+            + list(internals.values())
         for r in recorders:
             r.record(row)
-        m = m_next
-        if progress is not None and k % every == 0:
-            progress(k / n)
+
+    closed_loop_steps(plant, controller, reference, m, n, record, progress)

@@ -273,7 +273,7 @@ def read_log(path, *, allow_truncated: bool = False) -> LogContents:
     if not allow_truncated and not complete:
         raise UserError(f"{path} ends before its footer; 'aero-twin log recover {path} -o FIXED.mcap' "
                         "keeps what survived")
-    layout = metadata.get("aero-twin.core.recording", {})
+    layout = metadata.get("aero-twin.recording", {})
     row_channels = {cid: json.loads(ch.metadata[CHANNELS_KEY]) for cid, ch in channels.items()
                     if CHANNELS_KEY in ch.metadata}
     if not row_channels:

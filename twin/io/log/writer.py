@@ -30,7 +30,7 @@ What the file holds (docs/logs.md has the full list):
   by the monotonic clock) when the row (or its block) was handed over, sequence = step index;
 - ``/tf`` (``foxglove.FrameTransforms``) each step, ``/aero/scene`` (``foxglove.SceneUpdate``) once,
   ``/log`` (``foxglove.Log``) for events;
-- metadata ``aero-twin`` (the run's metadata, each value JSON-encoded), ``aero-twin.core.recording``
+- metadata ``aero-twin`` (the run's metadata, each value JSON-encoded), ``aero-twin.recording``
   (channel order, format) and, at the end, ``aero-twin.end`` (steps, wall time, the summary if one
   is given); the MJCF as attachment ``model.xml``.
 """
@@ -52,7 +52,7 @@ from twin.io.log.chunks import StepLayout, log_times_ns, message_record
 from twin.io.log.mcapfile import McapFile
 from twin.io.log.schemas import CHANNELS_KEY, row_topics
 
-#: Version of the layout described in docs/logs.md, stored in the ``aero-twin.core.recording`` metadata.
+#: Version of the layout described in docs/logs.md, stored in the ``aero-twin.recording`` metadata.
 FORMAT_VERSION = "1"
 #: Default bound on the wall-clock logging a SIGKILL may lose, s (the issue asks for at most 1 s).
 FLUSH_INTERVAL_S = 0.5
@@ -162,7 +162,7 @@ class McapRecorder:
         run_meta.update(self._extra_meta)
         run_meta.setdefault("aero_twin_version", __version__)
         self._mcap.add_metadata("aero-twin", {str(k): to_json(v) for k, v in run_meta.items()})
-        self._mcap.add_metadata("aero-twin.core.recording", {
+        self._mcap.add_metadata("aero-twin.recording", {
             "format_version": FORMAT_VERSION, "channels": json.dumps(self._channels),
             "flush_interval_s": repr(self._interval)})
         if self._model_xml is not None:
@@ -174,7 +174,10 @@ class McapRecorder:
                                                  float(arms.get("r_y", wellknown.DEFAULT_ARM_M)))
         self._epoch_ns = time.time_ns() - time.perf_counter_ns()
         self._begin_wall = time.perf_counter()
-        self._in_loop = bool(self.writes_in_loop)
+        # A compiled run holds no GIL during a block, so there the writer thread encodes and compresses
+        # on another core while the loop runs (docs/logs.md): it writes in the loop's thread only
+        # under the Python loop.
+        self._in_loop = bool(self.writes_in_loop) and run_meta.get("loop_engine") != "compiled"
         self._new_buffer()
         self._thread = threading.Thread(target=self._writer_loop, name=f"mcap-writer {self.path.name}",
                                         daemon=True)

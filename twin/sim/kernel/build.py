@@ -29,6 +29,13 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "closed_loop.c"
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror")
+
+
+def row_flags() -> list[str]:
+    """``-DROW_<CHANNEL>=<column>`` for every base channel and ``-DROW_BASE``: the row layout of
+    :mod:`twin.sim.rows`, the only place it is written."""
+    from twin.sim.rows import c_defines
+    return [f"-D{k}={v}" for k, v in c_defines().items()]
 #: The ABI the Python side was written for (``AERO_KERNEL_ABI`` in the source).
 ABI = 2
 
@@ -69,7 +76,7 @@ def library_path() -> Path:
     import mujoco
     cc = compiler() or "none"
     h = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(CFLAGS).encode(), cc.encode(), mujoco.__version__.encode()):
+    for part in (SOURCE.read_bytes(), " ".join((*CFLAGS, *row_flags())).encode(), cc.encode(), mujoco.__version__.encode()):
         h.update(part)
         h.update(b"\0")
     name = f"closed_loop-{h.hexdigest()[:16]}.so"
@@ -108,7 +115,7 @@ def build(force: bool = False) -> Path:
         os.close(fd)
     except OSError as exc:
         raise KernelUnavailable(f"cannot write the compiled loop to {out.parent}: {exc.strerror or exc}.") from exc
-    cmd = [cc, *CFLAGS, f"-I{include}", str(SOURCE), "-o", tmp, f"-L{libdir}", f"-l:{libname}",
+    cmd = [cc, *CFLAGS, *row_flags(), f"-I{include}", str(SOURCE), "-o", tmp, f"-L{libdir}", f"-l:{libname}",
            f"-Wl,-rpath,{libdir}", "-lm"]
     try:
         try:
@@ -150,6 +157,7 @@ def load() -> ctypes.CDLL:
         raise KernelUnavailable(f"the compiled loop {path} has ABI {lib.aero_kernel_abi()}, expected {ABI}.")
     lib.aero_sizeof_config.restype = ctypes.c_int
     lib.aero_sizeof_state.restype = ctypes.c_int
+    lib.aero_row_base.restype = ctypes.c_int
     lib.aero_run.restype = ctypes.c_int64
     lib.aero_run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int32,
                              ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int32)]

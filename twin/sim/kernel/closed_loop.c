@@ -5,15 +5,15 @@
  * learning law of Reyhanoglu, Jafari and Rehan 2022, the PID and the LQR baselines), following a
  * constant/sin/cos reference per axis, and writes the rows twin.sim.loop.run_loop would record.
  *
- * Every formula here is the float path of the Python reference, operation for operation and in
- * the same order, so that the two agree bit for bit on one machine:
+ * Every formula here is the Python reference on floats (twin.core.lanes.FLOATS), operation for
+ * operation and in the same order, so that the two agree bit for bit on one machine:
  *   reference     twin.core.reference.AxisSignal.at
- *   learning      controllers.learning.learning_step_one
- *   PID           controllers.pid.pid_step_one
- *   LQR           controllers.lqr.lqr_volts_one
- *   plant step    twin.plants.base.SimulatedPlant.step (clamp, disturbance, rotor lag, sensors)
- *   MuJoCo        twin.plants.mujoco_plant.MujocoPlant._advance/_state/_accel_to_torque/_accel
- *   analytic      twin.plants.analytic.rk4_scalar, scalar_inertia_bias, AnalyticPlant
+ *   learning      controllers.learning.learning_step
+ *   PID           controllers.pid.pid_step
+ *   LQR           controllers.lqr.lqr_volts
+ *   plant step    twin.plants.base.SimulatedPlant.step, advance_held, twin.plants.sensors (clamp, lag, sensors)
+ *   MuJoCo        twin.plants.mujoco_plant.MujocoPlant._advance/_state/_accel, twin.plants.base.disturbance_torque
+ *   analytic      twin.core.equations.rk4_lanes, inertia_bias; twin.plants.analytic.AnalyticPlant
  * Compile without fused multiply-add contraction or fast-math (twin/sim/kernel/build.py does): both
  * would change the last bits. Derived constants (m l_cm^2, inv(K), filter coefficients, gains)
  * are computed in Python and passed in, so that they are the same doubles on both paths.
@@ -28,6 +28,12 @@
 #include <mujoco/mujoco.h>
 
 #define AERO_KERNEL_ABI 2
+
+/* The row layout: ROW_<CHANNEL> and ROW_BASE come from twin/sim/rows.py, passed by twin/sim/kernel/build.py
+ * as -D flags (rows.c_defines()); there is no second copy of the layout here. */
+#ifndef ROW_BASE
+#error "compile with the row layout of twin/sim/rows.py (twin/sim/kernel/build.py passes it)"
+#endif
 
 enum { PLANT_ANALYTIC = 0, PLANT_MUJOCO = 1 };
 enum { CTRL_LEARNING = 0, CTRL_PID = 1, CTRL_LQR = 2, CTRL_OPEN_LOOP = 3 };
@@ -120,7 +126,7 @@ static void reference_at(const Config* c, int i, double t, double* r0, double* r
   }
 }
 
-/* twin.plants.analytic.scalar_inertia_bias */
+/* twin.core.equations.inertia_bias */
 static void inertia_bias(const Model* p, double th, double thd, double psd,
                          double* a1, double* b1, double* a2, double* b2) {
   double s = sin(th), c = cos(th);
@@ -146,7 +152,7 @@ static void torques(const Model* p, const double* v, const double* tau, double* 
   *uy = v[0] * p->Kyp + v[1] * p->Kyy + tau[1];
 }
 
-/* twin.plants.analytic.rk4_scalar */
+/* twin.core.equations.rk4_lanes */
 static void rk4(const Model* p, double* x, double up, double uy, double dt) {
   double th = x[0], ps = x[1], thd = x[2], psd = x[3];
   double h = 0.5 * dt;
@@ -166,7 +172,7 @@ static void rk4(const Model* p, double* x, double up, double uy, double dt) {
   x[3] = psd + w * (a1y + 2.0 * a2y + 2.0 * a3y + a4y);
 }
 
-/* controllers.learning.learning_step_one; writes the volts and the internals of this sample */
+/* controllers.learning.learning_step; writes the volts and the internals of this sample */
 static void learning_update(const Config* c, State* s, const double* r0, const double* r1, const double* r2,
                             double* v, double* internals) {
   double e1p = r0[0] - s->angles[0], e1y = r0[1] - s->angles[1];
@@ -228,7 +234,7 @@ static void learning_update(const Config* c, State* s, const double* r0, const d
   s->primed = 1;
 }
 
-/* controllers.pid.pid_step_one */
+/* controllers.pid.pid_step */
 static void pid_update(const Config* c, State* s, const double* r0, double* v, double* internals) {
   double i0 = s->integ[0], i1 = s->integ[1];
   double e0 = r0[0] - s->angles[0], e1 = r0[1] - s->angles[1];
@@ -245,7 +251,7 @@ static void pid_update(const Config* c, State* s, const double* r0, double* v, d
   internals[0] = i0; internals[1] = i1;   /* controllers.pid.INTERNAL_KEYS */
 }
 
-/* controllers.lqr.lqr_volts_one */
+/* controllers.lqr.lqr_volts */
 static void lqr_update(const Config* c, const State* s, const double* r0, const double* r1, double* v) {
   const double* K = c->K_lqr;
   double q0 = c->reference_rate ? r1[0] : 0.0, q1 = c->reference_rate ? r1[1] : 0.0;
@@ -366,8 +372,10 @@ int aero_sizeof_config(void) { return (int)sizeof(Config); }
 
 int aero_sizeof_state(void) { return (int)sizeof(State); }
 
+int aero_row_base(void) { return ROW_BASE; }
+
 /* Run `nsteps` control periods from sample s->k, writing one row of `ncols` doubles per period
- * (twin.sim.loop.BASE_CHANNELS, then the controller's internals). `noise` holds two angle-noise
+ * (twin.sim.rows.BASE_CHANNELS, then the controller's internals). `noise` holds two angle-noise
  * values per period when c->noise is set, `exc` two excitation voltages per period when
  * c->excited is set (twin.sim.excitation.ExcitedController / OpenLoopController: the signal at t). Returns the number of rows written; *status is OK, or
  * the ERR_* code of the period that failed (its row is not written, as in the Python loop). */
@@ -381,7 +389,7 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     reference_at(c, 1, t, &r0[1], &r1[1], &r2[1]);
     double v[2];
     double* row = rows + j * ncols;
-    double* internals = row + 23;
+    double* internals = row + ROW_BASE;
     double x[4], ang[2], rat[2];
     memcpy(x, s->x, sizeof x);
     memcpy(ang, s->angles, sizeof ang);
@@ -398,14 +406,17 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     }
     int rc = plant_step(c, s, v, noise ? noise + 2 * j : NULL);
     if (rc != OK) { *status = rc; return j; }
-    row[0] = t;
-    row[1] = x[0]; row[2] = x[1]; row[3] = x[2]; row[4] = x[3];
-    row[5] = ang[0]; row[6] = ang[1]; row[7] = rat[0]; row[8] = rat[1];
-    row[9] = r0[0]; row[10] = r0[1]; row[11] = r1[0]; row[12] = r1[1]; row[13] = r2[0]; row[14] = r2[1];
-    row[15] = r0[0] - x[0]; row[16] = r0[1] - x[1];
-    row[17] = v[0]; row[18] = v[1];
-    row[19] = s->volts[0]; row[20] = s->volts[1];
-    row[21] = s->tau[0]; row[22] = s->tau[1];
+    row[ROW_T] = t;
+    row[ROW_THETA] = x[0]; row[ROW_PSI] = x[1]; row[ROW_THETA_DOT] = x[2]; row[ROW_PSI_DOT] = x[3];
+    row[ROW_MEAS_THETA] = ang[0]; row[ROW_MEAS_PSI] = ang[1];
+    row[ROW_MEAS_THETA_DOT] = rat[0]; row[ROW_MEAS_PSI_DOT] = rat[1];
+    row[ROW_REF_THETA] = r0[0]; row[ROW_REF_PSI] = r0[1];
+    row[ROW_REF_THETA_DOT] = r1[0]; row[ROW_REF_PSI_DOT] = r1[1];
+    row[ROW_REF_THETA_DDOT] = r2[0]; row[ROW_REF_PSI_DDOT] = r2[1];
+    row[ROW_ERR_THETA] = r0[0] - x[0]; row[ROW_ERR_PSI] = r0[1] - x[1];
+    row[ROW_V_CMD_P] = v[0]; row[ROW_V_CMD_Y] = v[1];
+    row[ROW_V_P] = s->volts[0]; row[ROW_V_Y] = s->volts[1];
+    row[ROW_DIST_P] = s->tau[0]; row[ROW_DIST_Y] = s->tau[1];
   }
   return nsteps;
 }

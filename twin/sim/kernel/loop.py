@@ -32,6 +32,7 @@ import ctypes
 import numpy as np
 
 from twin.sim.kernel.build import KernelUnavailable, load
+from twin.sim.rows import N_BASE as ROW_BASE, V_CMD as _V_CMD
 
 ENGINES = ("auto", "compiled", "python")
 
@@ -84,63 +85,58 @@ class _State(ctypes.Structure):
     ]
 
 
-_CONTROLLERS = {"learning": 0, "pid": 1, "lqr": 2}
-#: Columns of the row before the controller's internals: ``len(twin.sim.loop.BASE_CHANNELS)``, the
-#: layout ``aero_run`` writes (``tests/test_kernel.py`` holds the two equal).
-ROW_BASE = 23
-_V_CMD = slice(17, 19)     # v_cmd_p, v_cmd_y in the row
+#: The compiled loop's codes of the controllers it has C for (the registry entries' ``kernel_code``),
+#: and of the open-loop excitation (a scenario part, not a registered controller).
+_CTRL_LEARNING, _CTRL_PID, _CTRL_LQR, _CTRL_OPEN_LOOP = 0, 1, 2, 3
+_PLANT_ANALYTIC, _PLANT_MUJOCO = 0, 1
 _REF_KINDS = {"constant": 0, "sin": 1, "cos": 2}
 _ERR_VOLTS, _ERR_WARNING, _ERR_STATE = 1, 2, 3
 
 
-def _kind(obj, classes: dict[tuple[str, str], int]) -> int | None:
-    """The code of ``type(obj)`` among ``classes`` ((module, class name) -> code), else None.
+def _plant_code(plant) -> int | None:
+    """The plant's compiled-loop code from its registry entry (:func:`twin.plants.registry.entry_of`), or None.
 
-    Looked up in the modules already imported, never importing one: a run whose plant is not the
-    MuJoCo twin must not pay for importing mujoco here (``fly`` arms a vehicle before its loop
-    starts, and a second's import would trip the vehicle's command watchdog).
+    Only the entry of the plant's own name is consulted, so a run whose plant is not the MuJoCo
+    twin never imports mujoco here (``fly`` arms a vehicle before its loop starts, and a second's
+    import would trip the vehicle's command watchdog).
     """
-    import sys
-    for (module, name), code in classes.items():
-        mod = sys.modules.get(module)
-        if mod is not None and type(obj) is getattr(mod, name, None):
-            return code
-    return None
-
-
-_PLANTS = {("twin.plants.analytic", "AnalyticPlant"): 0, ("twin.plants.mujoco_plant", "MujocoPlant"): 1}
-_CONTROLLER_CLASSES = {("controllers.learning", "LearningController"): 0, ("controllers.pid", "PidController"): 1,
-                       ("controllers.lqr", "LqrController"): 2, ("twin.sim.excitation", "OpenLoopController"): 3}
-_EXCITED = {("twin.sim.excitation", "ExcitedController"): 1}
+    from twin.plants.registry import entry_of
+    e = entry_of(plant)
+    return None if e is None else e.kernel_code
 
 
 def _unwrap(controller):
-    """(the controller whose law runs, the excitation signal or None)."""
-    if _kind(controller, _EXCITED) is not None:
-        return controller.base, controller.signal
-    if _kind(controller, _CONTROLLER_CLASSES) == 3:
-        return controller, controller.signal
-    return controller, None
+    """(the controller whose law runs, the excitation signal or None, its compiled-loop code or None)."""
+    from controllers.registry import entry_of
+    from twin.sim.excitation import ExcitedController, OpenLoopController
+    if type(controller) is OpenLoopController:
+        return controller, controller.signal, _CTRL_OPEN_LOOP
+    signal = None
+    if type(controller) is ExcitedController:
+        controller, signal = controller.base, controller.signal
+    e = entry_of(controller)
+    return controller, signal, None if e is None else e.kernel_code
 
 
 def why_not(plant, controller, reference) -> str | None:
     """Why the compiled loop cannot run this closed loop (one sentence), or None if it can."""
     from twin.core.reference import AxisSignal, Reference
-    if _kind(plant, _PLANTS) is None:
+    code = _plant_code(plant)
+    if code is None:
         return f"the plant is {type(plant).__name__}, not the MuJoCo twin or the analytic model"
-    base, _ = _unwrap(controller)
-    if _kind(base, _CONTROLLER_CLASSES) is None:
+    base, _, ctrl_code = _unwrap(controller)
+    if ctrl_code is None:
         return (f"the controller is {type(base).__name__}, not the shipped learning, PID or LQR controller "
                 f"(or one of them with a known excitation)")
     if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
         return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
-    if _kind(plant, _PLANTS) == 1 and plant.model.nu != 2:
+    if code == _PLANT_MUJOCO and plant.model.nu != 2:
         return f"the MuJoCo model has {plant.model.nu} actuators, not the AERO's two rotors"
     return None
 
 
 def _model(p) -> _Model:
-    ml2 = p.m * p.l_cm**2          # as twin.core.equations.scalar_inertia_bias computes it
+    ml2 = p.m * p.l_cm**2          # as twin.core.equations.inertia_bias computes it
     return _Model(p.m, p.g, p.l_cm, ml2, p.Jp, p.Jy, p.Ksp, p.Dp, p.Dy, p.Kpp, p.Kpy, p.Kyp, p.Kyy)
 
 
@@ -170,31 +166,31 @@ class CompiledLoop:
     def __init__(self, plant, controller, reference, measurement, n_columns: int):
         self._lib = load()
         if self._lib.aero_sizeof_config() != ctypes.sizeof(_Config) or \
-                self._lib.aero_sizeof_state() != ctypes.sizeof(_State):
+                self._lib.aero_sizeof_state() != ctypes.sizeof(_State) or self._lib.aero_row_base() != ROW_BASE:
             raise KernelUnavailable("the compiled loop's structures do not match twin/sim/kernel/loop.py; rebuild it.")
         self.plant, self.controller = plant, controller
-        self._law, self._signal = _unwrap(controller)   # the shipped controller itself, its excitation
+        # the registered controller itself, its excitation, its code
+        self._law, self._signal, self._ctrl_code = _unwrap(controller)
         self.n_columns = int(n_columns)
         self._cfg = self._config(plant, reference)
         self._state = self._initial_state(plant, measurement)
         self._status = ctypes.c_int32(0)
-        self._rng = plant._sensors._rng if self._cfg.noise else None
-        self._noise_std = plant.realism.noise_std_rad
         self._dt = plant.control_period
 
     # -- building the structures -------------------------------------------------------------
     def _config(self, plant, reference) -> _Config:
         c = _Config()
-        kind = _kind(plant, _PLANTS)
+        kind = _plant_code(plant)
         c.plant = kind
         controller = self._law
-        c.controller = _kind(controller, _CONTROLLER_CLASSES)
+        c.controller = self._ctrl_code
         if self._signal is not None:
             c.excited = 1
-            c.exc_col = ROW_BASE + (len(controller.internals()) if c.controller != 3 else 0)
-        if kind == 1:
+            c.exc_col = ROW_BASE + (len(controller.internals()) if c.controller != _CTRL_OPEN_LOOP else 0)
+        if kind == _PLANT_MUJOCO:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
-            c.iq, c.iv = _i2(*plant._iq), _i2(*plant._iv)
+            c.iq = _i2(*(int(i) for i in plant.axes.qpos))
+            c.iv = _i2(*(int(i) for i in plant.axes.dof))
         c.n_substeps = plant.n_substeps
         c.report_accel = int(bool(plant.report_accel))
         c.control_period, c.physics_dt, c.v_max = plant.control_period, plant.physics_dt, plant.v_max
@@ -202,21 +198,20 @@ class CompiledLoop:
         d = plant.disturbance
         c.dist_kind = 0 if not d.active else (1 if d.kind == "torque" else 2)
         c.dist, c.dist_start = _d2(d.pitch, d.yaw), d.start_s
-        lag = plant._lag
-        c.lag, c.lag_beta = int(plant.realism.rotor_tau_s > 0.0), lag._beta
-        sens = plant._sensors
-        c.quantize = int(sens._resolution is not None)
+        c.lag, c.lag_beta = int(plant.lag.active), plant.lag.beta
+        sens = plant.sensors
+        c.quantize = int(sens.resolution is not None)
         if c.quantize:
-            c.resolution = _pair(sens._resolution)
-        c.rate_from_encoder, c.rate_alpha = int(bool(plant.realism.rate_from_encoder)), sens._alpha
+            c.resolution = _pair(sens.resolution)
+        c.rate_from_encoder, c.rate_alpha = int(bool(plant.realism.rate_from_encoder)), sens.alpha
         c.noise = int(plant.realism.noise_std_rad > 0.0)
         for i, sig in enumerate((reference.pitch, reference.yaw)):
             c.ref_kind[i] = _REF_KINDS[sig.kind]
             c.ref_amp[i], c.ref_omega[i], c.ref_phase[i], c.ref_offset[i] = sig.amplitude, sig.omega, sig.phase, sig.offset
-        if c.controller == _CONTROLLERS["learning"]:
-            law = controller._law
+        if c.controller == _CTRL_LEARNING:
+            law = controller.law
             c.belief = _model(controller.belief)
-            c.K_inv = (ctypes.c_double * 4)(*np.asarray(controller._K_inv, dtype=float).ravel().tolist())
+            c.K_inv = (ctypes.c_double * 4)(*np.linalg.inv(controller.belief.K).ravel().tolist())
             for f in ("k1_des", "k2_des", "alpha_1", "alpha_2", "alpha_d"):
                 setattr(c, f, _pair(getattr(law, f)))
             c.law_dt, c.beta = law.dt, law.beta
@@ -228,35 +223,34 @@ class CompiledLoop:
                 c.d_max = _pair(law.d_max)
             if law.true_accel and not plant.report_accel:
                 raise RuntimeError("the learning law reads the true acceleration but the plant does not report it")
-        elif c.controller == _CONTROLLERS["pid"]:
-            g = controller.gains
-            c.kp, c.ki, c.kd, c.aw = _pair(g.kp), _pair(g.ki), _pair(g.kd), _pair(controller._aw)
-            c.K_inv = (ctypes.c_double * 4)(*np.asarray(controller._K_inv, dtype=float).ravel().tolist())
-            c.K = (ctypes.c_double * 4)(*np.asarray(controller._K, dtype=float).ravel().tolist())
-            c.pid_v_max, c.pid_dt = controller._v_max, controller.control_period
-        elif c.controller == _CONTROLLERS["lqr"]:
+        elif c.controller == _CTRL_PID:
+            g, belief = controller.gains, controller.belief
+            c.kp, c.ki, c.kd, c.aw = _pair(g.kp), _pair(g.ki), _pair(g.kd), _pair(1.0 / g.tracking_time_s)
+            c.K_inv = (ctypes.c_double * 4)(*np.linalg.inv(belief.K).ravel().tolist())
+            c.K = (ctypes.c_double * 4)(*np.asarray(belief.K, dtype=float).ravel().tolist())
+            c.pid_v_max, c.pid_dt = belief.v_max, controller.control_period
+        elif c.controller == _CTRL_LQR:
             c.K_lqr = (ctypes.c_double * 8)(*np.asarray(controller.design.K, dtype=float).ravel().tolist())
             c.reference_rate = int(bool(controller.config.reference_rate))
         return c
 
     def _initial_state(self, plant, m) -> _State:
-        controller = self._law
         s = _State()
-        s.k = plant._step_index
+        ps = plant.export_state()
+        s.k = ps["step_index"]
         s.x = (ctypes.c_double * 4)(*np.asarray(m.state, dtype=float).tolist())
         s.angles, s.rates = _pair(m.angles), _pair(m.rates)
         if m.accel is not None:
             s.accel = _pair(m.accel)
-        s.volts, s.tau, s.lag_v = _pair(plant._volts), _pair(plant._tau), _pair(plant._lag.v)
-        sens = plant._sensors
-        s.prev_angles, s.rate_f = _pair(sens._prev_angles), _pair(sens._rate)
-        if self._cfg.controller == 0:
-            st = controller._state
-            for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
-                setattr(s, f, _pair(getattr(st, f)))
-            s.primed = int(st.primed)
-        elif self._cfg.controller == 1:
-            s.integ, s.integ_used = _pair(controller._integ), _pair(controller._integ_used)
+        s.volts, s.tau, s.lag_v = _pair(ps["volts"]), _pair(ps["tau"]), _pair(ps["lag_v"])
+        s.prev_angles, s.rate_f = _pair(ps["prev_angles"]), _pair(ps["rate"])
+        cs = self._law.export_state() if self._cfg.controller != _CTRL_OPEN_LOOP else {}
+        if self._cfg.controller == _CTRL_LEARNING:
+            for f in _LEARNING_STATE:
+                setattr(s, f, _pair(cs[f]))
+            s.primed = int(cs["primed"])
+        elif self._cfg.controller == _CTRL_PID:
+            s.integ, s.integ_used = _pair(cs["integ"]), _pair(cs["integ_used"])
         return s
 
     # -- running ------------------------------------------------------------------------------
@@ -271,8 +265,8 @@ class CompiledLoop:
         k = rows.shape[0]
         assert rows.flags.c_contiguous and rows.dtype == np.float64 and rows.shape[1] == self.n_columns
         noise = exc = None
-        if self._rng is not None:
-            noise = np.ascontiguousarray(self._rng.normal(0.0, self._noise_std, size=(k, 2)))
+        if self._cfg.noise:
+            noise = np.ascontiguousarray(self.plant.sensors.noise(k))
         if self._signal is not None:   # the signal's own at(t), step by step: the Python loop's values
             k0, dt, at = int(self._state.k), self._dt, self._signal.at
             exc = np.array([np.asarray(at((k0 + j) * dt), dtype=float) for j in range(k)]).reshape(k, 2)
@@ -302,33 +296,28 @@ class CompiledLoop:
     def sync(self, last_row: np.ndarray | None) -> None:
         """Leave the plant and the controller as the Python loop would have (state, filters, gains).
 
-        ``last_row`` is the last row recorded (None if none was): the controller's report of its
-        last sample (``internals()``) is rebuilt from it.
+        Through their declared ``import_state``; ``last_row`` is the last row recorded (None if
+        none was): the controllers' report of their last sample (``internals()``) is rebuilt from it.
         """
-        s, plant, ctrl = self._state, self.plant, self._law
-        arr = np.array
-        if self._signal is not None and last_row is not None:   # ExcitedController / OpenLoopController._last
-            self.controller._last = arr(last_row[self._cfg.exc_col: self._cfg.exc_col + 2])
-        plant._step_index = int(s.k)
-        plant._volts, plant._tau = arr(s.volts[:]), arr(s.tau[:])
-        plant._lag.v = arr(s.lag_v[:])
-        plant._sensors._prev_angles, plant._sensors._rate = arr(s.prev_angles[:]), arr(s.rate_f[:])
-        if self._cfg.plant == 0:
-            plant._x = arr(s.x[:])
-        if self._cfg.controller == 0:
-            from controllers.learning import StepResult
-            st = ctrl._state
-            for f in ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f"):
-                setattr(st, f, arr(getattr(s, f)[:]))
-            st.primed = bool(s.primed)
-            if last_row is not None:
-                i = last_row[ROW_BASE:].tolist()
-                ctrl._last = StepResult(arr(last_row[_V_CMD]), arr(s.u[:]), arr((i[0], i[2])), arr((i[1], i[3])),
-                                        arr((i[4], i[5])), arr((i[6], i[7])), arr((i[8], i[9])))
-        elif self._cfg.controller == 1:
-            ctrl._integ = arr(s.integ[:])
-            if last_row is not None:
-                ctrl._integ_used = arr(s.integ_used[:])
+        s, arr = self._state, np.array
+        self.plant.import_state({"step_index": int(s.k), "x": arr(s.x[:]), "volts": arr(s.volts[:]),
+                                 "tau": arr(s.tau[:]), "lag_v": arr(s.lag_v[:]),
+                                 "prev_angles": arr(s.prev_angles[:]), "rate": arr(s.rate_f[:])})
+        state: dict = {}
+        if self._cfg.controller == _CTRL_LEARNING:
+            state = {f: arr(getattr(s, f)[:]) for f in _LEARNING_STATE}
+            state["primed"] = bool(s.primed)
+            state["u"] = arr(s.u[:])
+        elif self._cfg.controller == _CTRL_PID:
+            state = {"integ": arr(s.integ[:]), "integ_used": arr(s.integ_used[:])}
+        if last_row is not None:
+            state["v_cmd"] = arr(last_row[_V_CMD])
+            state["internals"] = dict(zip(self.controller.internals(), last_row[ROW_BASE:].tolist()))
+        self.controller.import_state(state)
+
+
+#: The learning law's state carried between samples (``LearningController.export_state`` keys).
+_LEARNING_STATE = ("k1", "k2", "d_hat", "e2_prev", "e2dot", "e1f", "e2f")
 
 
 def block_steps(n: int) -> int:

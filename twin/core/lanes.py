@@ -1,0 +1,82 @@
+"""Per-axis arithmetic for one rollout or many, so each law is written once.
+
+Every law of the project (the model's equations, the learning law, PID, LQR, the sensors) is written
+once, on per-axis quantities: ``th``, ``thd`` for pitch, the pitch and yaw halves of a gain, and so
+on. What those quantities *are* is the lane:
+
+* :data:`FLOATS`: one rollout, each quantity a Python float. The closed loop advances one rollout
+  at a time, where numpy's per-call overhead on 2-vectors would cost several times the arithmetic.
+* :data:`ARRAYS`: many rollouts (the batch engine), each quantity an ndarray of shape ``(n,)``.
+
+Both lanes perform the same IEEE-double operations in the same order: the only difference is the
+library that evaluates ``sin`` and ``cos`` (the C library's for floats, as the compiled loop uses;
+numpy's, which may be a vectorized implementation, for arrays), which is why single runs and the
+compiled loop agree bit for bit and a batch agrees with them to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class _Floats:
+    """One rollout: pairs become two Python floats."""
+
+    name = "floats"
+    sin = staticmethod(math.sin)
+    cos = staticmethod(math.cos)
+
+    @staticmethod
+    def split(a) -> list:
+        """The components of an array of shape ``(k,)`` as ``k`` floats."""
+        return np.asarray(a, dtype=float).tolist()
+
+    @staticmethod
+    def join(*parts) -> np.ndarray:
+        """Floats back into one array of shape ``(len(parts),)``."""
+        return np.array(parts, dtype=float)
+
+    @staticmethod
+    def clip(x, lo, hi):
+        """``x`` limited to ``[lo, hi]`` (NaN stays NaN)."""
+        return min(max(x, lo), hi)
+
+
+class _Arrays:
+    """Many rollouts: pairs become two arrays of shape ``(n,)`` (or scalars shared by all)."""
+
+    name = "arrays"
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+
+    @staticmethod
+    def split(a) -> list:
+        """The last-axis components of an array of shape ``(..., k)``."""
+        a = np.asarray(a, dtype=float)
+        return [a[..., i] for i in range(a.shape[-1])]
+
+    @staticmethod
+    def join(*parts) -> np.ndarray:
+        """Components (broadcast against each other) stacked on a new last axis."""
+        return np.stack(np.broadcast_arrays(*parts), axis=-1)
+
+    @staticmethod
+    def clip(x, lo, hi):
+        """``x`` limited to ``[lo, hi]`` elementwise (NaN stays NaN)."""
+        return np.minimum(np.maximum(x, lo), hi)
+
+
+#: The lane of one rollout.
+FLOATS = _Floats()
+#: The lane of a batch of rollouts.
+ARRAYS = _Arrays()
+
+
+def lane_of(*arrays):
+    """:data:`FLOATS` when every argument is one rollout's 1-d array (or None), else :data:`ARRAYS`."""
+    for a in arrays:
+        if a is not None and np.ndim(a) != 1:
+            return ARRAYS
+    return FLOATS
