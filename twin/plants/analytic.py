@@ -6,12 +6,10 @@ With a rotor-fidelity parameter set the same plant integrates the stand model of
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from twin.core import rotor_equations
-from twin.core.equations import _accel_scalar, _torques, rk4_scalar
+from twin.core.equations import accel_lanes, rk4_lanes, torques
 from twin.core.errors import UserError
 from twin.plants.base import SimulatedPlant
 
@@ -69,26 +67,25 @@ class AnalyticPlant(SimulatedPlant):
             self._xr = np.array(x)
             self._x = self._xr[:4].copy()
             return
-        # Integrated as four floats (rk4_scalar: the same bits as rk4_step on the array).
+        # Integrated as four floats (twin.core.lanes.FLOATS): numpy's overhead on a 4-vector would
+        # cost several times the arithmetic.
         p, dt = self.params, self.physics_dt
-        up, uy = _torques(p, volts.tolist(), tau.tolist())
+        up, uy = torques(p, *volts.tolist(), *tau.tolist())
         x = tuple(self._x.tolist())
         for _ in range(n_steps):
-            x = rk4_scalar(p, x, up, uy, dt)
+            x = rk4_lanes(p, x, up, uy, dt)
         self._x = np.array(x)
+
+    def _import_x(self, x):
+        self._x = x.copy()
+        if self._stand is not None:
+            self._xr[:4] = x
+
+    def _pitch(self):
+        return float(self._x[0])
 
     def _state(self):
         return self._x.copy()
-
-    def _accel_to_torque(self, d):
-        p = self.params
-        if self._stand is not None:
-            th = float(self._x[0])
-            rho = p.l_cm * math.cos(th) + p.h_cm * math.sin(th)
-            return np.array([(p.Jp + p.m * (p.l_cm ** 2 + p.h_cm ** 2)) * d[0], (p.Jy + p.m * rho * rho) * d[1]])
-        ml2 = p.m * p.l_cm**2
-        c = math.cos(float(self._x[0]))
-        return np.array([(p.Jp + ml2) * d[0], (p.Jy + ml2 * c * c) * d[1]])
 
     def _accel(self):
         if self._stand is not None:
@@ -98,5 +95,5 @@ class AnalyticPlant(SimulatedPlant):
             d = rotor_equations.derivative_scalar(self._stand, tuple(self._xr.tolist()), vm, vt, tp, ty, eff, ws)
             return np.array(d[2:4])
         th, _, thd, psd = self._x.tolist()
-        up, uy = _torques(self.params, self._volts.tolist(), self._tau.tolist())
-        return np.array(_accel_scalar(self.params, th, thd, psd, up, uy))
+        up, uy = torques(self.params, *self._volts.tolist(), *self._tau.tolist())
+        return np.array(accel_lanes(self.params, th, thd, psd, up, uy))
