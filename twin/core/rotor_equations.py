@@ -32,19 +32,20 @@ effective inertia, ``fC = clip(d (N + M B v), -C, C)`` (Coulomb friction ``C`` w
 stuck it cancels the fraction ``d`` of ``N`` and relaxes the velocity at ``d B`` per second). The
 rotors, which only stick at rest, use the plain soft stick ``clip(d B J omega, -c, c)``.
 
-Every function broadcasts: a :class:`StandModel` may hold numpy arrays (one entry per parameter set,
+The formulas are written once (:func:`derivative_lanes`, on :mod:`twin.core.lanes`) and evaluated on
+floats for one state (the plants) or on arrays. Every array function broadcasts: a :class:`StandModel` may hold numpy arrays (one entry per parameter set,
 :meth:`StandModel.stack`) and ``x`` a batch ``(..., 6)``, which is how calibration simulates many
 candidate sets at once. :class:`Effects` switches single effects off so that their worth can be measured.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Sequence
 
 import numpy as np
 
+from twin.core.lanes import ARRAYS, FLOATS
 from twin.core.params import ParamSet
 
 #: MuJoCo's friction solver settings in the rotor twin: ``solref_friction = (FRICTION_TIMECONST, 1)``,
@@ -159,26 +160,87 @@ _BODY = ("Jp", "Jy", "m", "l_cm", "h_cm", "g", "Dp", "Dy", "Ksp", "Cp", "Cy", "r
 _ROTOR = ("R", "k", "i_max", "J", "b", "c", "kf_fwd", "kf_rev", "kd_fwd", "kd_rev", "spin")
 
 
+# -- the formulas, once: per-axis quantities on floats (one state) or arrays (a batch) -------------
+# Written on twin.core.lanes: FLOATS for one state (the plants), ARRAYS for a batch of states or of
+# parameter sets (simulate, calibration). The two lanes perform the same operations in the same order.
+
+def _select(lane, omega, fwd, rev):
+    """The forward coefficient where ``omega >= 0``, else the reverse one."""
+    if lane is FLOATS:
+        return fwd if omega >= 0.0 else rev
+    return np.where(omega >= 0.0, fwd, rev)
+
+
+def air_lanes(kf_fwd, kf_rev, kd_fwd, kd_rev, omega, effects: Effects = ALL_ON, lane=FLOATS):
+    """Thrust (N, along the thrust axis) and drag torque (N m, against the spin) at rotor speed ``omega``."""
+    w2 = omega * abs(omega) if effects.square else effects.linear_speed * omega
+    return _select(lane, omega, kf_fwd, kf_rev) * w2, _select(lane, omega, kd_fwd, kd_rev) * w2
+
+
+def motor_lanes(k, R, i_max, volts, omega, lane=FLOATS):
+    """Motor torque ``k clip((V - k omega)/R, -i_max, i_max)``, N m (quasi-static current)."""
+    return k * lane.clip((volts - k * omega) / R, -i_max, i_max)
+
+
+def derivative_lanes(M: StandModel, x, vm, vt, tp, ty, effects: Effects = ALL_ON, w_steady=None, lane=FLOATS):
+    """The stand model's ``x_dot`` on per-axis quantities: ``x`` six of them, inputs ``vm, vt`` (V),
+    disturbance ``tp, ty`` (N m); returns six. ``w_steady``: the steady rotor speeds for ``(vm, vt)``
+    when ``effects.lag`` is off."""
+    th, _, thd, psd, wm, wt = x
+    s, c = lane.sin(th), lane.cos(th)
+    rho = M.l_cm * c + M.h_cm * s
+    drho = -M.l_cm * s + M.h_cm * c
+    a1 = M.Jp + M.m * (M.l_cm * M.l_cm + M.h_cm * M.h_cm)
+    b1 = M.Jy + M.m * rho * rho
+    if not effects.lag:
+        wm, wt = w_steady
+    Fm, Dm = air_lanes(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, wm, effects, lane)
+    Ft, Dt = air_lanes(M.kf_fwd_t, M.kf_rev_t, M.kd_fwd_t, M.kd_rev_t, wt, effects, lane)
+    # body torques without the rotors' reaction
+    qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + tp + M.m * rho * drho * psd * psd
+    qy = M.r_y * c * Ft - M.Dy * psd + ty - 2.0 * M.m * rho * drho * thd * psd
+    dry = effects.dry_friction
+    if effects.gyro:
+        qp = qp - M.J_m * M.spin_m * s * psd * wm
+        qy = qy + M.J_m * M.spin_m * s * thd * wm
+    if not effects.lag:
+        # rotors at their steady speed: the beam feels the steady reaction, the drag torque
+        Np, Ny = qp - M.spin_t * Dt, qy - M.spin_m * c * Dm
+        if dry:
+            Np = Np - lane.clip(FRICTION_IMPEDANCE * (Np + a1 * FRICTION_B * thd), -M.Cp, M.Cp)
+            Ny = Ny - lane.clip(FRICTION_IMPEDANCE * (Ny + b1 * FRICTION_B * psd), -M.Cy, M.Cy)
+        return thd, psd, Np / a1, Ny / b1, 0.0 * wm, 0.0 * wt
+    # shaft torques between beam and rotor: motor minus bearing friction
+    Qm = motor_lanes(M.k_m, M.R_m, M.i_max_m, vm, wm, lane) - M.b_m * wm
+    Qt = motor_lanes(M.k_t, M.R_t, M.i_max_t, vt, wt, lane) - M.b_t * wt
+    if dry:
+        Qm = Qm - lane.clip(STICK_RATE * M.J_m * wm, -M.c_m, M.c_m)
+        Qt = Qt - lane.clip(STICK_RATE * M.J_t * wt, -M.c_t, M.c_t)
+    Mp, My = a1 - M.J_t, b1 - M.J_m * c * c
+    Np = qp - M.spin_t * Qt
+    Ny = qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd
+    if dry:
+        Np = Np - lane.clip(FRICTION_IMPEDANCE * (Np + Mp * FRICTION_B * thd), -M.Cp, M.Cp)
+        Ny = Ny - lane.clip(FRICTION_IMPEDANCE * (Ny + My * FRICTION_B * psd), -M.Cy, M.Cy)
+    thdd, psdd = Np / Mp, Ny / My
+    wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
+    wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
+    return thd, psd, thdd, psdd, wmd, wtd
+
+
 def _dry(C, rate_inertia, v):
     """Rotor dry friction opposing ``v``: ``clip(d B J v, -C, C)`` (module docstring), N m."""
     return np.minimum(np.maximum(STICK_RATE * rate_inertia * v, -C), C)
 
 
-def _dry_axis(C, N, Meff, v):
-    """Body-axis dry friction (MuJoCo's frictionloss law, module docstring): torque opposing motion, N m."""
-    return np.minimum(np.maximum(FRICTION_IMPEDANCE * (N + Meff * FRICTION_B * v), -C), C)
-
-
 def motor_torque(k, R, i_max, volts, omega):
-    """Motor torque ``k clip((V - k omega)/R, -i_max, i_max)``, N m (quasi-static current)."""
-    return k * np.minimum(np.maximum((volts - k * omega) / R, -i_max), i_max)
+    """:func:`motor_lanes` on arrays (or numbers): the motor torque, N m."""
+    return motor_lanes(k, R, i_max, np.asarray(volts, dtype=float), np.asarray(omega, dtype=float), ARRAYS)
 
 
 def air(kf_fwd, kf_rev, kd_fwd, kd_rev, omega, effects: Effects = ALL_ON):
-    """Thrust (N, along the thrust axis) and drag torque (N m, against the spin) at rotor speed ``omega``."""
-    w2 = omega * np.abs(omega) if effects.square else effects.linear_speed * omega
-    fwd = omega >= 0.0
-    return np.where(fwd, kf_fwd, kf_rev) * w2, np.where(fwd, kd_fwd, kd_rev) * w2
+    """:func:`air_lanes` on arrays (or numbers): thrust (N) and drag torque (N m) at ``omega``."""
+    return air_lanes(kf_fwd, kf_rev, kd_fwd, kd_rev, np.asarray(omega, dtype=float), effects, ARRAYS)
 
 
 def steady_speed(M: StandModel, volts, which: str, effects: Effects = ALL_ON):
@@ -212,52 +274,19 @@ def steady_speed(M: StandModel, volts, which: str, effects: Effects = ALL_ON):
 
 
 def derivative(M: StandModel, x, volts, tau=0.0, effects: Effects = ALL_ON):
-    """``x_dot`` of the stand model, shape ``(..., 6)``; ``volts (..., 2)`` V, ``tau (..., 2)`` N m on (pitch, yaw)."""
+    """``x_dot`` of the stand model, shape ``(..., 6)``; ``volts (..., 2)`` V, ``tau (..., 2)`` N m on (pitch, yaw).
+
+    :func:`derivative_lanes` on arrays: one state, a batch of states, or states of a batch of
+    parameter sets (a :class:`StandModel` of arrays).
+    """
     x = np.asarray(x, dtype=float)
     v = np.asarray(volts, dtype=float)
     t = np.broadcast_to(np.asarray(tau, dtype=float), v.shape)
-    th, thd, psd = x[..., 0], x[..., 2], x[..., 3]
-    s, c = np.sin(th), np.cos(th)
-    rho = M.l_cm * c + M.h_cm * s
-    drho = -M.l_cm * s + M.h_cm * c
-    a1 = M.Jp + M.m * (M.l_cm * M.l_cm + M.h_cm * M.h_cm)
-    b1 = M.Jy + M.m * rho * rho
-    dry = effects.dry_friction
-    if effects.lag:
-        wm, wt = x[..., 4], x[..., 5]
-    else:
-        wm = steady_speed(M, v[..., 0], "main", effects)
-        wt = steady_speed(M, v[..., 1], "tail", effects)
-    Fm, Dm = air(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, wm, effects)
-    Ft, Dt = air(M.kf_fwd_t, M.kf_rev_t, M.kd_fwd_t, M.kd_rev_t, wt, effects)
-    # body torques without the rotors' reaction
-    qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + t[..., 0] + M.m * rho * drho * psd * psd
-    qy = M.r_y * c * Ft - M.Dy * psd + t[..., 1] - 2.0 * M.m * rho * drho * thd * psd
-    if effects.gyro:
-        qp = qp - M.J_m * M.spin_m * s * psd * wm
-        qy = qy + M.J_m * M.spin_m * s * thd * wm
-    zero = np.zeros_like(th * wm)
+    ws = None
     if not effects.lag:
-        # rotors at their steady speed: the beam feels the steady reaction, the drag torque
-        Np, Ny = qp - M.spin_t * Dt, qy - M.spin_m * c * Dm
-        if dry:
-            Np, Ny = Np - _dry_axis(M.Cp, Np, a1, thd), Ny - _dry_axis(M.Cy, Ny, b1, psd)
-        return np.stack([thd + zero, psd + zero, Np / a1 + zero, Ny / b1 + zero, zero, zero], axis=-1)
-    # shaft torques between beam and rotor: motor minus bearing friction
-    Qm = motor_torque(M.k_m, M.R_m, M.i_max_m, v[..., 0], wm) - M.b_m * wm
-    Qt = motor_torque(M.k_t, M.R_t, M.i_max_t, v[..., 1], wt) - M.b_t * wt
-    if dry:
-        Qm = Qm - _dry(M.c_m, M.J_m, wm)
-        Qt = Qt - _dry(M.c_t, M.J_t, wt)
-    Mp, My = a1 - M.J_t, b1 - M.J_m * c * c
-    Np = qp - M.spin_t * Qt
-    Ny = qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd
-    if dry:
-        Np, Ny = Np - _dry_axis(M.Cp, Np, Mp, thd), Ny - _dry_axis(M.Cy, Ny, My, psd)
-    thdd, psdd = Np / Mp, Ny / My
-    wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
-    wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
-    return np.stack([thd + zero, psd + zero, thdd + zero, psdd + zero, wmd, wtd], axis=-1)
+        ws = (steady_speed(M, v[..., 0], "main", effects), steady_speed(M, v[..., 1], "tail", effects))
+    d = derivative_lanes(M, ARRAYS.split(x), v[..., 0], v[..., 1], t[..., 0], t[..., 1], effects, ws, ARRAYS)
+    return ARRAYS.join(*d)
 
 
 def settle(M: StandModel, x, volts, effects: Effects = ALL_ON):
@@ -350,72 +379,25 @@ def spin_up(M: StandModel, volts, dt: float = 1e-3):
     return out
 
 
-# -- scalar fast path: one state as Python floats ---------------------------------------------------
-# A plant advances one state at a time, where numpy's per-call overhead on 6-vectors costs ~30x the
-# arithmetic. These functions repeat derivative() formula for formula on floats (same operands, same
-# order); tests/test_rotor_equations.py holds them to the array code.
-
-def _clip(v, lo, hi):
-    return min(max(v, lo), hi)
-
-
+# -- one state as Python floats (the plants) ---------------------------------------------------------
 def _steady_scalar(M: StandModel, v: float, s: str, effects: Effects) -> float:
     return float(steady_speed(M, v, "main" if s == "m" else "tail", effects))
 
 
 def air_scalar(kf_fwd: float, kf_rev: float, kd_fwd: float, kd_rev: float, omega: float,
                effects: Effects = ALL_ON) -> tuple[float, float]:
-    """:func:`air` for one rotor speed as a float: (thrust N, drag torque N m)."""
-    w2 = omega * abs(omega) if effects.square else effects.linear_speed * omega
-    if omega >= 0.0:
-        return kf_fwd * w2, kd_fwd * w2
-    return kf_rev * w2, kd_rev * w2
+    """:func:`air_lanes` for one rotor speed as a float: (thrust N, drag torque N m)."""
+    return air_lanes(kf_fwd, kf_rev, kd_fwd, kd_rev, omega, effects, FLOATS)
 
 
 def derivative_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, ty: float,
                       effects: Effects = ALL_ON, w_steady: tuple | None = None) -> tuple:
-    """:func:`derivative` for one state given as six floats and float inputs; returns six floats.
+    """:func:`derivative_lanes` for one state given as six floats and float inputs; returns six floats.
 
     ``w_steady`` are the steady rotor speeds for ``(vm, vt)`` when ``effects.lag`` is off (computed once
     per step by the caller).
     """
-    th, _, thd, psd, wm, wt = x
-    s, c = math.sin(th), math.cos(th)
-    rho = M.l_cm * c + M.h_cm * s
-    drho = -M.l_cm * s + M.h_cm * c
-    a1 = M.Jp + M.m * (M.l_cm * M.l_cm + M.h_cm * M.h_cm)
-    b1 = M.Jy + M.m * rho * rho
-    if not effects.lag:
-        wm, wt = w_steady
-    Fm, Dm = air_scalar(M.kf_fwd_m, M.kf_rev_m, M.kd_fwd_m, M.kd_rev_m, wm, effects)
-    Ft, Dt = air_scalar(M.kf_fwd_t, M.kf_rev_t, M.kd_fwd_t, M.kd_rev_t, wt, effects)
-    qp = M.r_p * Fm - M.m * M.g * rho - M.Ksp * th - M.Dp * thd + tp + M.m * rho * drho * psd * psd
-    qy = M.r_y * c * Ft - M.Dy * psd + ty - 2.0 * M.m * rho * drho * thd * psd
-    dry = effects.dry_friction
-    if effects.gyro:
-        qp = qp - M.J_m * M.spin_m * s * psd * wm
-        qy = qy + M.J_m * M.spin_m * s * thd * wm
-    if not effects.lag:
-        Np, Ny = qp - M.spin_t * Dt, qy - M.spin_m * c * Dm
-        if dry:
-            Np = Np - _clip(FRICTION_IMPEDANCE * (Np + a1 * FRICTION_B * thd), -M.Cp, M.Cp)
-            Ny = Ny - _clip(FRICTION_IMPEDANCE * (Ny + b1 * FRICTION_B * psd), -M.Cy, M.Cy)
-        return thd, psd, Np / a1, Ny / b1, 0.0, 0.0
-    Qm = M.k_m * _clip((vm - M.k_m * wm) / M.R_m, -M.i_max_m, M.i_max_m) - M.b_m * wm
-    Qt = M.k_t * _clip((vt - M.k_t * wt) / M.R_t, -M.i_max_t, M.i_max_t) - M.b_t * wt
-    if dry:
-        Qm = Qm - _clip(STICK_RATE * M.J_m * wm, -M.c_m, M.c_m)
-        Qt = Qt - _clip(STICK_RATE * M.J_t * wt, -M.c_t, M.c_t)
-    Mp, My = a1 - M.J_t, b1 - M.J_m * c * c
-    Np = qp - M.spin_t * Qt
-    Ny = qy - M.spin_m * c * Qm - M.J_m * c * s * thd * psd
-    if dry:
-        Np = Np - _clip(FRICTION_IMPEDANCE * (Np + Mp * FRICTION_B * thd), -M.Cp, M.Cp)
-        Ny = Ny - _clip(FRICTION_IMPEDANCE * (Ny + My * FRICTION_B * psd), -M.Cy, M.Cy)
-    thdd, psdd = Np / Mp, Ny / My
-    wmd = (Qm - Dm) / M.J_m - M.spin_m * (c * psdd - s * thd * psd)
-    wtd = (Qt - Dt) / M.J_t - M.spin_t * thdd
-    return thd, psd, thdd, psdd, wmd, wtd
+    return derivative_lanes(M, x, vm, vt, tp, ty, effects, w_steady, FLOATS)
 
 
 def rk4_scalar(M: StandModel, x: tuple, vm: float, vt: float, tp: float, ty: float, dt: float,
