@@ -130,7 +130,7 @@ def test_the_compiled_loop_runs_the_stand_twin_row_for_row(stand, controller):
     """The stand twin in the compiled loop gives the Python loop's rows bit for bit (two physics steps
     per period, an acceleration disturbance, encoder counts and noise), and leaves the plant where the
     Python loop leaves it (the next steps agree)."""
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.core.reference import AxisSignal, Reference
     from twin.plants.base import Disturbance
     from twin.plants.sensors import Realism
@@ -154,7 +154,7 @@ def test_the_compiled_loop_runs_the_stand_twin_row_for_row(stand, controller):
 
 def test_the_compiled_loop_refuses_the_analytic_stand_model(stand):
     from twin.sim.kernel.loop import why_not
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.core.reference import AxisSignal, Reference
 
     ref = Reference(AxisSignal("constant"), AxisSignal("constant"))
@@ -218,7 +218,7 @@ def test_batch_engine_refuses_and_sweep_runs_single_runs(stand):
     from twin.analysis.sweep import parse_vary, run_sweep
     from twin.core.errors import UserError
     from twin.sim import scenarios
-    from twin.sim.batch import make_batch_plant
+    from twin.plants.batch import make_batch_plant
 
     with pytest.raises(UserError, match="batch engine runs the paper-fidelity model only.*real-aero"):
         make_batch_plant("mujoco", [stand])
