@@ -62,6 +62,7 @@ rollouts through the same law (:func:`learning_step`); :class:`LearningControlle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -707,6 +708,53 @@ class LearningController:
                       "d_hat": (-self._law.d_max, self._law.d_max)}[quantity]
             value = float(np.clip(value, np.broadcast_to(lo, (2,))[i], np.broadcast_to(hi, (2,))[i]))
         getattr(self._state, quantity)[i] = float(value)
+
+    def tunables(self) -> dict[str, tuple[float, float, float, str]]:
+        """The live parameters: ``{name: (value, lo, hi, doc)}`` (names at most 16 characters).
+
+        Per axis (``P`` pitch, ``Y`` yaw): the gains and estimate in force now (``K_P1``, ``K_P2``,
+        ``DHAT_P``: setting one changes the learned state itself), the desired gains of Eq. (13)
+        (``KDES_P1``, ``KDES_P2``) and the learning rates of Eqs. (15)-(16) (``ALPHA_P1``,
+        ``ALPHA_P2``, ``ALPHA_PD``: setting one changes the law from then on). ``fly`` and the vehicle
+        serve them over the MAVLink parameter protocol.
+        """
+        g, out = self.gains(), {}
+        for tag, axis in (("P", "pitch"), ("Y", "yaw")):
+            low, ax = tag.lower(), getattr(self.config, axis)
+            out[f"K_{tag}1"] = (g[f"k_{low}1"], 0.0, 1e5, f"{axis} gain k1 in force, 1/s^2")
+            out[f"K_{tag}2"] = (g[f"k_{low}2"], 0.0, 1e5, f"{axis} gain k2 in force, 1/s")
+            out[f"DHAT_{tag}"] = (g[f"dhat_{low}"], -1e3, 1e3, f"{axis} disturbance estimate in force, rad/s^2")
+            out[f"KDES_{tag}1"] = (float(ax.k1_des), 1e-6, 1e5, f"{axis} desired gain k1_des, 1/s^2")
+            out[f"KDES_{tag}2"] = (float(ax.k2_des), 1e-6, 1e5, f"{axis} desired gain k2_des, 1/s")
+            for attr, name in (("alpha_1", f"ALPHA_{tag}1"), ("alpha_2", f"ALPHA_{tag}2"), ("alpha_d", f"ALPHA_{tag}D")):
+                out[name] = (float(getattr(ax, attr)), 0.0, 1e4, f"{axis} learning rate {attr}")
+        return out
+
+    def tune(self, name: str, value: float) -> None:
+        """Set one live parameter of :meth:`tunables` from the next update on.
+
+        Raises
+        ------
+        ValueError
+            For an unknown name or a value the configuration refuses.
+        """
+        kinds = {"K": {"1": "k1", "2": "k2"}, "DHAT": None}
+        head, _, rest = name.partition("_")
+        if not rest or rest[0] not in "PY":
+            raise ValueError(f"the learning controller has no parameter {name!r}")
+        axis, suffix = ("pitch" if rest[0] == "P" else "yaw"), rest[1:]
+        if head in kinds and (head == "DHAT" and suffix == "" or head == "K" and suffix in ("1", "2")):
+            self.set_learned("d_hat" if head == "DHAT" else kinds["K"][suffix], axis, float(value))
+            return
+        attr = {("KDES", "1"): "k1_des", ("KDES", "2"): "k2_des", ("ALPHA", "1"): "alpha_1",
+                ("ALPHA", "2"): "alpha_2", ("ALPHA", "D"): "alpha_d"}.get((head, suffix))
+        if attr is None:
+            raise ValueError(f"the learning controller has no parameter {name!r}")
+        try:
+            ax = dataclasses.replace(getattr(self.config, axis), **{attr: float(value)})
+            self.set_config(dataclasses.replace(self.config, **{axis: ax}))
+        except UserError as exc:
+            raise ValueError(str(exc)) from None
 
     def reset(self) -> None:
         """Back to the initial gains and estimate; forget the previous rate error."""
