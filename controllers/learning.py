@@ -361,6 +361,22 @@ class LawConstants:
     k2_box: tuple | None = None
     d_max: np.ndarray | None = None
 
+    def per_axis(self) -> tuple:
+        """``(k1_des, k2_des, alpha, boxes)`` per axis as floats: ``k1_des[i]``, ``alpha[i] = (alpha_1,
+        alpha_2, alpha_d)``, ``boxes[i] = ((k1 lo, hi), (k2 lo, hi), d_max)`` or None; computed once."""
+        cached = self.__dict__.get("_per_axis")
+        if cached is None:
+            fl = lambda a: np.asarray(a, dtype=float).tolist()  # noqa: E731
+            a1, a2, ad = fl(self.alpha_1), fl(self.alpha_2), fl(self.alpha_d)
+            if self.d_max is None:
+                boxes = (None, None)
+            else:
+                (lo1, hi1), (lo2, hi2), dm = map(fl, self.k1_box), map(fl, self.k2_box), fl(self.d_max)
+                boxes = tuple(((lo1[i], hi1[i]), (lo2[i], hi2[i]), dm[i]) for i in (0, 1))
+            cached = (fl(self.k1_des), fl(self.k2_des), ((a1[0], a2[0], ad[0]), (a1[1], a2[1], ad[1])), boxes)
+            object.__setattr__(self, "_per_axis", cached)   # frozen: a cache of derived values only
+        return cached
+
     @classmethod
     def from_config(cls, cfg: LearningConfig, dt: float) -> "LawConstants":
         """Stack the two axes of ``cfg`` for a control period of ``dt`` seconds."""
@@ -504,6 +520,29 @@ class StepResult:
     e2dot: np.ndarray
 
 
+def _axis_step(law: LawConstants, i: int, x1, x2, r, r_dot, r_ddot, acc, prev, f, g, k1, k2, d_hat,
+               k1_des, k2_des, alpha_1, alpha_2, alpha_d, box, clip, zero):
+    """One axis of :func:`learning_step` (floats or arrays): ``(u, c, e2, e2dot, e1f, e2f, k1, k2, d_hat)``."""
+    e1, e2 = tracking_errors(r, r_dot, x1, x2)                                   # Eqs. (8)-(9)
+    if acc is not None:
+        e2dot = r_ddot - acc
+    elif prev is not None:
+        e2dot = filtered_difference(e2, prev[0], prev[1], law.dt, law.beta)
+    else:
+        e2dot = zero
+    ce1, ce2, e1f, e2f = e1, e2, None, None
+    if law.filter_errors:
+        if prev is not None:   # the cost on low-passed errors, centred where the difference is
+            e1f, e2f = low_pass(e1, prev[2], law.beta), low_pass(e2, prev[3], law.beta)
+            ce1, ce2 = 0.5 * (e1f + prev[2]), 0.5 * (e2f + prev[3])
+        else:
+            e1f, e2f = e1, e2
+    c = cost(e2dot, ce1, ce2, k1_des, k2_des)                                    # Eq. (13)
+    u = control_input(f, g, e1, e2, r_ddot, k1, k2, d_hat)                       # Eq. (10)
+    k1n, k2n, dhn = euler_step(k1, k2, d_hat, c, ce1, ce2, alpha_1, alpha_2, alpha_d, law.dt, box, clip)  # (15)-(16)
+    return u, c, e2, e2dot, e1f, e2f, k1n, k2n, dhn
+
+
 def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_inv: np.ndarray,
                   angles, rates, r, r_dot, r_ddot, accel=None) -> StepResult:
     """One control sample of the learning law; advances ``state`` in place.
@@ -534,52 +573,25 @@ def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_i
     x1, x2 = sp(angles), sp(rates)
     r, r_dot, r_ddot = sp(r), sp(r_dot), sp(r_ddot)
     acc = sp(accel) if law.true_accel else None
-    primed, dt, beta = state.primed, law.dt, law.beta
+    primed = state.primed
     if primed:
         e2_prev, e2dot_prev, e1f_prev, e2f_prev = sp(state.e2_prev), sp(state.e2dot), sp(state.e1f), sp(state.e2f)
     k1, k2, d_hat = sp(state.k1), sp(state.k2), sp(state.d_hat)
-    k1_des, k2_des = sp(law.k1_des), sp(law.k2_des)
-    alpha = sp(law.alpha_1), sp(law.alpha_2), sp(law.alpha_d)
-    if law.d_max is None:
-        boxes = (None, None)
-    else:
-        (lo1, hi1), (lo2, hi2), dm = (sp(a) for a in law.k1_box), (sp(a) for a in law.k2_box), sp(law.d_max)
-        boxes = tuple(((lo1[i], hi1[i]), (lo2[i], hi2[i]), dm[i]) for i in (0, 1))
+    k1_des, k2_des, alpha, boxes = law.per_axis()
     a1, b1, a2, b2 = inertia_bias(belief, x1[0], x2[0], x2[1], lane)             # Eq. (7), the belief's
     f, g = (a2 / a1, b2 / b1), (1.0 / a1, 1.0 / b1)
-    out = {k: [None, None] for k in ("u", "c", "e2", "e2dot", "e1f", "e2f", "k1", "k2", "d_hat")}
+    zero = 0.0 if lane is FLOATS else np.zeros_like(x1[0])
+    axes = []
     for i in (0, 1):                                                             # pitch, yaw
-        e1, e2 = tracking_errors(r[i], r_dot[i], x1[i], x2[i])                   # Eqs. (8)-(9)
-        if law.true_accel:
-            e2dot = r_ddot[i] - acc[i]
-        elif primed:
-            e2dot = filtered_difference(e2, e2_prev[i], e2dot_prev[i], dt, beta)
-        else:
-            e2dot = 0.0 if lane is FLOATS else np.zeros_like(e1)
-        ce1, ce2 = e1, e2
-        if law.filter_errors:
-            if primed:   # the cost on low-passed errors, centred where the difference is
-                e1f, e2f = low_pass(e1, e1f_prev[i], beta), low_pass(e2, e2f_prev[i], beta)
-                ce1, ce2 = 0.5 * (e1f + e1f_prev[i]), 0.5 * (e2f + e2f_prev[i])
-            else:
-                e1f, e2f = e1, e2
-            out["e1f"][i], out["e2f"][i] = e1f, e2f
-        c = cost(e2dot, ce1, ce2, k1_des[i], k2_des[i])                          # Eq. (13)
-        out["u"][i] = control_input(f[i], g[i], e1, e2, r_ddot[i], k1[i], k2[i], d_hat[i])   # Eq. (10)
-        out["k1"][i], out["k2"][i], out["d_hat"][i] = euler_step(               # Eqs. (15)-(16)
-            k1[i], k2[i], d_hat[i], c, ce1, ce2, alpha[0][i], alpha[1][i], alpha[2][i], dt, boxes[i], lane.clip)
-        out["c"][i], out["e2"][i], out["e2dot"][i] = c, e2, e2dot
+        prev = (e2_prev[i], e2dot_prev[i], e1f_prev[i], e2f_prev[i]) if primed else None
+        axes.append(_axis_step(law, i, x1[i], x2[i], r[i], r_dot[i], r_ddot[i], acc[i] if acc else None, prev,
+                               f[i], g[i], k1[i], k2[i], d_hat[i], k1_des[i], k2_des[i], *alpha[i], boxes[i],
+                               lane.clip, zero))
+    (up, cp, e2p, e2dp, n1p, n2p, nk1p, nk2p, ndhp), (uy, cy, e2y, e2dy, n1y, n2y, nk1y, nk2y, ndhy) = axes
     (m00, m01), (m10, m11) = K_inv.tolist()
-    up, uy = out["u"]
     vp, vy = m00 * up + m01 * uy, m10 * up + m11 * uy                            # Eq. (3) inverted
     if law.filter_errors:
-        state.e1f, state.e2f = lane.join(*out["e1f"]), lane.join(*out["e2f"])
-    cp, cy = out["c"]
-    e2dp, e2dy = out["e2dot"]
-    e2p, e2y = out["e2"]
-    nk1p, nk1y = out["k1"]
-    nk2p, nk2y = out["k2"]
-    ndhp, ndhy = out["d_hat"]
+        state.e1f, state.e2f = lane.join(n1p, n1y), lane.join(n2p, n2y)
     res = StepResult(lane.join(vp, vy), lane.join(up, uy), state.k1, state.k2, state.d_hat,
                      lane.join(cp, cy), lane.join(e2dp, e2dy))
     state.k1, state.k2, state.d_hat = lane.join(nk1p, nk1y), lane.join(nk2p, nk2y), lane.join(ndhp, ndhy)

@@ -31,7 +31,10 @@ class _Floats:
     @staticmethod
     def split(a) -> list:
         """The components of an array of shape ``(k,)`` as ``k`` floats."""
-        return np.asarray(a, dtype=float).tolist()
+        try:
+            return a.tolist() if a.dtype == np.float64 else a.astype(float).tolist()
+        except AttributeError:      # a tuple or list
+            return [float(v) for v in a]
 
     @staticmethod
     def join(*parts) -> np.ndarray:
@@ -77,6 +80,6 @@ ARRAYS = _Arrays()
 def lane_of(*arrays):
     """:data:`FLOATS` when every argument is one rollout's 1-d array (or None), else :data:`ARRAYS`."""
     for a in arrays:
-        if a is not None and np.ndim(a) != 1:
+        if a is not None and (a.ndim if type(a) is np.ndarray else np.ndim(a)) != 1:
             return ARRAYS
     return FLOATS
