@@ -64,17 +64,21 @@ def test_steady_speed_matches_the_stand_and_balances_the_shaft(stand):
     assert E.steady_speed(S, -10.0, "tail") == pytest.approx(-float(E.steady_speed(S, 10.0, "tail")))
 
 
-def test_equilibrium_pitch_is_the_thesis_law(stand):
-    """At rest with the main rotor at its steady speed, the pitch balances where sin(theta) = k omega^2,
-    k = r_p kf / (m g h_cm) (the thesis fits k = 6.364e-6; the calibrated set gives 6.7e-6)."""
+def test_equilibrium_pitch_is_the_gravity_balance(stand):
+    """At rest with one rotor at its steady speed the beam balances where gravity's sin law meets the
+    rotor's torque: r_p kf omega^2 (main thrust) or the tail's drag reaction kd omega^2 (the thesis' two
+    fits sin(theta_eq) = k omega^2)."""
     M = E.StandModel.of(stand)
+    mgh = M.m * M.g * M.h_cm
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
     w = float(E.steady_speed(M, 12.0, "main"))
-    k = M.r_p * M.kf_fwd_m / (M.m * M.g * M.h_cm)
-    assert 6.0e-6 < k < 7.2e-6
-    th = np.arcsin(k * w * w)
-    x = np.array([th, 0.0, 0.0, 0.0, w, 0.0])
-    acc = E.derivative(M, x, np.array([12.0, 0.0]), effects=dataclasses.replace(E.ALL_ON, dry_friction=False))
-    assert abs(acc[2]) < 1e-9  # rad/s^2
+    th = np.arcsin(M.r_p * M.kf_fwd_m * w * w / mgh)
+    acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, w, 0.0]), np.array([12.0, 0.0]), effects=smooth)
+    assert abs(acc[2]) < 1e-10 and th > 0.05
+    w = float(E.steady_speed(M, 12.0, "tail"))
+    th = np.arcsin(-M.spin_t * M.kd_fwd_t * w * w / mgh)
+    acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, 0.0, w]), np.array([0.0, 12.0]), effects=smooth)
+    assert abs(acc[2]) < 1e-10 and th > 0.05
 
 
 def test_rk4_converges_to_the_ode(stand):
@@ -122,8 +126,7 @@ def test_reaction_and_gyro_signs(stand):
     x = E.simulate(M, np.zeros(6), V)
     assert x[-1, 3] > 0 and x[-1, 0] > 0.005
     s = np.array([0.3, 0.0, 0.0, 1.0, 200.0, 0.0])
-    # without dry friction: a stuck pitch axis would cancel 99 % of any torque, the gyroscopic one too
-    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)  # pitch at rest would stick otherwise
     on = E.derivative(M, s, np.zeros(2), effects=smooth)
     off = E.derivative(M, s, np.zeros(2), effects=dataclasses.replace(smooth, gyro=False))
     a1 = M.Jp + M.m * M.h_cm ** 2
@@ -171,3 +174,17 @@ def test_analytic_plant_refuses_what_does_not_fit(stand):
         AnalyticPlant(stand, realism=Realism(rotor_tau_s=0.05))
     with pytest.raises(UserError, match="ideal fidelity"):
         AnalyticPlant(params.load("paper"), effects=E.ALL_ON)
+
+
+def test_dry_friction_is_mujocos_frictionloss_law(stand):
+    """Stuck (torque below C): 1 % of the torque leaks (impedance 0.99); slipping: exactly C opposes."""
+    M = E.StandModel.of(stand)
+    a1 = M.Jp + M.m * M.h_cm ** 2
+    tau = 0.5 * M.Cp
+    x = np.zeros(6)
+    acc = E.derivative(M, x, np.zeros(2), tau=np.array([tau, 0.0]))[2]
+    assert acc == pytest.approx((1 - E.FRICTION_IMPEDANCE) * tau / (a1 - M.J_t), rel=1e-12)
+    x[2] = 0.5  # pitch slipping upward
+    smooth = dataclasses.replace(E.ALL_ON, dry_friction=False)
+    drop = E.derivative(M, x, np.zeros(2), effects=smooth)[2] - E.derivative(M, x, np.zeros(2))[2]
+    assert drop == pytest.approx(M.Cp / (a1 - M.J_t), rel=1e-12)

@@ -93,7 +93,8 @@ def test_mass_matrix_is_the_analytic_one(stand):
 
 def test_dry_friction_holds_the_yaw(stand):
     """A yaw spin coasts down linearly (Coulomb, the yaw_pulse experiment) and stops; in the twin as in
-    the analytic model, within 1e-5 rad."""
+    the analytic model."""
+    stand = stand.replace_flat({"Dy": 0.0, "Cy": 0.005})  # dry friction alone, whatever the calibration says
     for plant in (MujocoPlant(stand), AnalyticPlant(stand)):
         plant.report_accel = False
         plant.reset([0.0, 0.0, 0.0, 0.6])
@@ -130,7 +131,7 @@ def test_the_compiled_loop_runs_the_stand_twin_row_for_row(stand, controller):
     """The stand twin in the compiled loop gives the Python loop's rows bit for bit (two physics steps
     per period, an acceleration disturbance, encoder counts and noise), and leaves the plant where the
     Python loop leaves it (the next steps agree)."""
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.core.reference import AxisSignal, Reference
     from twin.plants.base import Disturbance
     from twin.plants.sensors import Realism
@@ -154,7 +155,7 @@ def test_the_compiled_loop_runs_the_stand_twin_row_for_row(stand, controller):
 
 def test_the_compiled_loop_refuses_the_analytic_stand_model(stand):
     from twin.sim.kernel.loop import why_not
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.core.reference import AxisSignal, Reference
 
     ref = Reference(AxisSignal("constant"), AxisSignal("constant"))
@@ -207,7 +208,10 @@ def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
         th.join(5.0)
         control.close()
     local = run_loop(MujocoPlant(stand), _PD(), ref, 0.3)
-    np.testing.assert_allclose(over.recording.data, local.recording.data, rtol=1e-12, atol=1e-12)
+    # the vehicle's measurements carry no rotor speeds over MAVLink: the local run's rotor channels aside
+    assert local.recording.channels[-2:] == ["rotor.omega_main", "rotor.omega_tail"]
+    assert over.recording.channels == local.recording.channels[:-2]
+    np.testing.assert_allclose(over.recording.data, local.recording.data[:, :-2], rtol=1e-12, atol=1e-12)
     assert np.abs(local.recording["v_p"]).max() > 5.0
 
 
@@ -215,7 +219,7 @@ def test_batch_engine_refuses_and_sweep_runs_single_runs(stand):
     from twin.analysis.sweep import parse_vary, run_sweep
     from twin.core.errors import UserError
     from twin.sim import scenarios
-    from twin.sim.batch import make_batch_plant
+    from twin.plants.batch import make_batch_plant
 
     with pytest.raises(UserError, match="batch engine runs the paper-fidelity model only.*real-aero"):
         make_batch_plant("mujoco", [stand])
@@ -223,8 +227,10 @@ def test_batch_engine_refuses_and_sweep_runs_single_runs(stand):
     with pytest.raises(UserError, match="--engine batch"):
         run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.2, engine="batch",
                   workers=1)
-    res = run_sweep(sc, "pid", [parse_vary("Jp=10%")], 2, 1, params="real-aero", duration=0.3, workers=1)
+    res = run_sweep(sc, "pid", [parse_vary("Jp=10%"), parse_vary("main.kf_fwd=30%")], 2, 1, params="real-aero",
+                    duration=0.3, workers=1)
     assert np.isfinite(res.metrics["rms_error_deg_total"]).all()
+    assert res.summary["vary"]["main.kf_fwd"]["unit"] == "N s^2/rad^2"
 
 
 def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
@@ -237,6 +243,8 @@ def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
     res = run_scenario(scenarios.load("case1"), "pid", "mujoco", params="real-aero", duration=1.0)
     rec = res.recording
     assert rec.meta["params_fidelity"] == "rotor"
+    w = rec["rotor.omega_main"]
+    assert np.abs(w).max() > 50.0 and w[0] == 0.0  # the recorded rotor speeds, from rest
     again = render.recording_params(rec)
     assert again.flat_values() == stand.flat_values()
     angles = render.rotor_angles(rec, again, np.array([0.2, 0.5, 0.9]))
@@ -249,3 +257,16 @@ def test_a_run_records_the_whole_stand_set_and_a_render_spins_its_rotors(stand):
         a = r.render(0.0, 0.0, rotors=(0.0, 0.0)).copy()
         b = r.render(0.0, 0.0, rotors=(1.2, 0.6)).copy()
     assert (np.abs(a.astype(int) - b).sum(axis=2) > 30).sum() > 5  # the propellers moved in the picture
+
+
+def test_model_xml_of_the_stand_twin_compiles_to_the_same_dynamics(stand):
+    """A log attaches model_xml: every number of the stand twin survives MuJoCo's 6-digit writer."""
+    odd = stand.replace_flat({"Cp": 0.001523456789, "Cy": 0.0050312345678, "main.J": 3.7612345678e-5,
+                              "main.R": 8.41234567, "main.k_m": 0.04212345678, "h_cm": 0.00352345678,
+                              "tail.i_max": 1.987654321, "tail.b": 2.9123456789e-5})
+    m = mujoco.MjModel.from_xml_string(mp.model_xml(odd))
+    ref = mp.build_model(odd)
+    for attr in ("body_mass", "body_inertia", "body_ipos", "body_quat", "body_pos", "dof_damping",
+                 "dof_frictionloss", "dof_solref", "dof_solimp", "jnt_axis", "actuator_gainprm",
+                 "actuator_biasprm", "actuator_forcerange", "actuator_ctrlrange", "actuator_gear", "site_quat"):
+        np.testing.assert_array_equal(getattr(m, attr), getattr(ref, attr), err_msg=attr)
