@@ -75,7 +75,7 @@ def test_equilibrium_pitch_is_the_gravity_balance(stand):
     th = np.arcsin(M.r_p * M.kf_fwd_m * w * w / mgh)
     acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, w, 0.0]), np.array([12.0, 0.0]), effects=smooth)
     assert abs(acc[2]) < 1e-10 and th > 0.05
-    w = float(E.steady_speed(M, 12.0, "tail"))
+    w = float(E.steady_speed(M, 12.0, "tail", smooth))  # its shaft torque is then the drag alone
     th = np.arcsin(-M.spin_t * M.kd_fwd_t * w * w / mgh)
     acc = E.derivative(M, np.array([th, 0.0, 0.0, 0.0, 0.0, w]), np.array([0.0, 12.0]), effects=smooth)
     assert abs(acc[2]) < 1e-10 and th > 0.05
