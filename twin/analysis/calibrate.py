@@ -294,7 +294,11 @@ def calibrate(base: ParamSet, fit_inputs: list, holdout: list, free: list | None
     UserError
         No held-out experiment, nothing to fit, an unknown free parameter, or a fit that cannot start.
     """
-    from scipy.optimize import least_squares
+    try:
+        from scipy.optimize import least_squares
+    except ImportError:
+        raise UserError("calibrate needs SciPy (its least_squares); install it with "
+                        "pip install 'aero-twin[calibrate]' (or scripts/setup test).") from None
 
     say = progress or (lambda text: None)
     if not holdout:
