@@ -73,6 +73,7 @@ from controllers.stability import StabilityWarning, check_stability
 from twin.core.equations import f_g, scalar_inertia_bias
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.tomlfiles import check_flag, check_number, number, pair, table, text
 
 ACCEL_SOURCES = ("filtered-difference", "true")
 AXES = ("pitch", "yaw")
@@ -222,60 +223,32 @@ class LearningConfig:
         UserError
             For an unknown key, a wrong type or a bad value, naming ``where.field``.
         """
-        _require_table(doc, where)
-        _refuse_unknown(doc, ("accel_source", "accel_filter_hz", "filter_errors", "pitch", "yaw", "bounds"), where)
+        table(doc, where, ("accel_source", "accel_filter_hz", "filter_errors", "pitch", "yaw", "bounds"), dotted=True)
         default = cls()
         kw = {}
         for ax in AXES:
-            sub = doc.get(ax, {})
-            _require_table(sub, f"{where}.{ax}")
-            _refuse_unknown(sub, _AXIS_FIELDS, f"{where}.{ax}")
+            sub = table(doc.get(ax, {}), f"{where}.{ax}", _AXIS_FIELDS, dotted=True)
             base = default.axis(ax)
-            kw[ax] = AxisLearning(**{k: _number(sub, k, f"{where}.{ax}", getattr(base, k)) for k in _AXIS_FIELDS})
-        source = doc.get("accel_source", default.accel_source)
-        if not isinstance(source, str):
-            raise UserError(f"{where}.accel_source must be a string, one of {', '.join(ACCEL_SOURCES)}.")
-        kw["accel_source"] = source
-        kw["accel_filter_hz"] = _number(doc, "accel_filter_hz", where, default.accel_filter_hz)
+            kw[ax] = AxisLearning(**{k: number(sub, k, f"{where}.{ax}", getattr(base, k), finite=False, dotted=True)
+                                     for k in _AXIS_FIELDS})
+        kw["accel_source"] = text(doc, "accel_source", where, default.accel_source, choices=ACCEL_SOURCES, dotted=True)
+        kw["accel_filter_hz"] = number(doc, "accel_filter_hz", where, default.accel_filter_hz, finite=False,
+                                       dotted=True)
         kw["filter_errors"] = doc.get("filter_errors", default.filter_errors)
         if "bounds" in doc:
-            b = doc["bounds"]
             bw = f"{where}.bounds"
-            _require_table(b, bw)
-            _refuse_unknown(b, ("k1", "k2", "d_max"), bw)
+            b = table(doc["bounds"], bw, ("k1", "k2", "d_max"), dotted=True)
             dflt = LearningBounds()
             kw["bounds"] = LearningBounds(k1=_pair(b, "k1", bw, dflt.k1), k2=_pair(b, "k2", bw, dflt.k2),
-                                          d_max=_number(b, "d_max", bw, dflt.d_max))
+                                          d_max=number(b, "d_max", bw, dflt.d_max, finite=False, dotted=True))
         else:
             kw["bounds"] = None
         _validate(SimpleNamespace(**kw), where)  # the caller's prefix in messages, before the dataclass's own check
         return cls(**kw)
 
 
-def _require_table(doc, where: str) -> None:
-    if not isinstance(doc, dict):
-        raise UserError(f"{where} must be a table, got {type(doc).__name__}.")
-
-
-def _refuse_unknown(doc: dict, known, where: str) -> None:
-    for k in doc:
-        if k not in known:
-            raise UserError(f"{where}.{k} is not a known field (known: {', '.join(known)}).")
-
-
-def _number(doc: dict, key: str, where: str, default: float) -> float:
-    v = doc.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise UserError(f"{where}.{key} must be a number, got {type(v).__name__} {v!r}.")
-    return float(v)
-
-
 def _pair(doc: dict, key: str, where: str, default) -> tuple[float, float]:
-    v = doc.get(key, list(default))
-    if (not isinstance(v, (list, tuple)) or len(v) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
-        raise UserError(f"{where}.{key} must be a pair of numbers [min, max], got {v!r}.")
-    return float(v[0]), float(v[1])
+    return pair(doc, key, where, tuple(default), "a pair of numbers [min, max]", finite=False, dotted=True)
 
 
 def _validate(cfg, where: str) -> None:
@@ -285,9 +258,7 @@ def _validate(cfg, where: str) -> None:
         if not isinstance(a, AxisLearning):
             raise UserError(f"{where}.{ax} must be an AxisLearning, got {type(a).__name__}.")
         for k in _AXIS_FIELDS:
-            v = getattr(a, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise UserError(f"{where}.{ax}.{k} must be a finite number, got {v!r}.")
+            check_number(getattr(a, k), f"{where}.{ax}.{k}", "a finite number")
         for k in ("k1_0", "k2_0", "k1_des", "k2_des"):
             if getattr(a, k) <= 0:
                 raise UserError(f"{where}.{ax}.{k} must be positive (the paper takes k_i > 0), got {getattr(a, k)}.")
@@ -296,11 +267,8 @@ def _validate(cfg, where: str) -> None:
                 raise UserError(f"{where}.{ax}.{k} must not be negative (a learning rate), got {getattr(a, k)}.")
     if cfg.accel_source not in ACCEL_SOURCES:
         raise UserError(f"{where}.accel_source must be one of {', '.join(ACCEL_SOURCES)}, got {cfg.accel_source!r}.")
-    fc = cfg.accel_filter_hz
-    if isinstance(fc, bool) or not isinstance(fc, (int, float)) or not (math.isfinite(fc) and fc > 0):
-        raise UserError(f"{where}.accel_filter_hz must be a positive finite number of Hz, got {fc!r}.")
-    if not isinstance(cfg.filter_errors, bool):
-        raise UserError(f"{where}.filter_errors must be true or false, got {cfg.filter_errors!r}.")
+    check_number(cfg.accel_filter_hz, f"{where}.accel_filter_hz", "a positive finite number of Hz", positive=True)
+    check_flag(cfg.filter_errors, f"{where}.filter_errors")
     if cfg.filter_errors and cfg.accel_source != "filtered-difference":
         raise UserError(f"{where}.filter_errors applies to accel_source 'filtered-difference' only, "
                         f"not {cfg.accel_source!r}.")

@@ -37,6 +37,7 @@ from controllers.base import tunable_values, with_tuned
 from twin.core.equations import inertia
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.tomlfiles import check_flag, numbers, table
 
 #: Quanser's published AERO LQR weights (NOTES.md; Quanser AERO 2-DOF LQR laboratory).
 QUANSER_Q = (200.0, 75.0, 0.0, 0.0)
@@ -88,11 +89,7 @@ class LqrConfig:
         UserError
             For an unknown key or a bad value, naming ``where.field``.
         """
-        if not isinstance(doc, dict):
-            raise UserError(f"{where} must be a table, got {type(doc).__name__}.")
-        for k in doc:
-            if k not in ("q", "r", "reference_rate"):
-                raise UserError(f"{where}.{k} is not a known field (known: q, r, reference_rate).")
+        table(doc, where, ("q", "r", "reference_rate"), dotted=True)
         q = doc.get("q", list(QUANSER_Q))
         r = doc.get("r", list(QUANSER_R))
         rr = doc.get("reference_rate", True)
@@ -100,18 +97,10 @@ class LqrConfig:
         return cls(q=tuple(float(v) for v in q), r=tuple(float(v) for v in r), reference_rate=rr)
 
 
-def _numbers(v, n: int) -> bool:
-    return (isinstance(v, (list, tuple)) and len(v) == n
-            and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in v))
-
-
 def _validate(q, r, reference_rate, where: str) -> None:
-    if not _numbers(q, 4) or any(x < 0 for x in q):
-        raise UserError(f"{where}.q must be four non-negative finite numbers (theta, psi, theta_dot, psi_dot), got {q!r}.")
-    if not _numbers(r, 2) or any(x <= 0 for x in r):
-        raise UserError(f"{where}.r must be two positive finite numbers (V_p, V_y), got {r!r}.")
-    if not isinstance(reference_rate, bool):
-        raise UserError(f"{where}.reference_rate must be true or false, got {reference_rate!r}.")
+    numbers(q, 4, f"{where}.q", "four non-negative finite numbers (theta, psi, theta_dot, psi_dot)", minimum=0.0)
+    numbers(r, 2, f"{where}.r", "two positive finite numbers (V_p, V_y)", positive=True)
+    check_flag(reference_rate, f"{where}.reference_rate")
 
 
 def linearize(belief: ParamSet) -> tuple[np.ndarray, np.ndarray]:

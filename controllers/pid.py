@@ -34,6 +34,7 @@ from controllers.base import tunable_values, with_tuned
 from twin.core.equations import inertia
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.tomlfiles import check_number, numbers, table
 
 #: Keys of :meth:`PidController.internals`.
 INTERNAL_KEYS = ("integ_p", "integ_y")
@@ -83,11 +84,7 @@ class PidConfig:
         UserError
             For an unknown key or a bad value, naming ``where.field``.
         """
-        if not isinstance(doc, dict):
-            raise UserError(f"{where} must be a table, got {type(doc).__name__}.")
-        for k in doc:
-            if k not in ("omega", "zeta", "tracking_time_s"):
-                raise UserError(f"{where}.{k} is not a known field (known: omega, zeta, tracking_time_s).")
+        table(doc, where, ("omega", "zeta", "tracking_time_s"), dotted=True)
         d = cls()
         omega, zeta = doc.get("omega", list(d.omega)), doc.get("zeta", list(d.zeta))
         tt = doc.get("tracking_time_s", None)
@@ -96,19 +93,11 @@ class PidConfig:
                    tracking_time_s=None if tt is None else float(tt))
 
 
-def _positive_pair(v) -> bool:
-    return (isinstance(v, (list, tuple)) and len(v) == 2
-            and all(not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in v))
-
-
 def _validate(omega, zeta, tracking_time_s, where: str) -> None:
-    if not _positive_pair(omega):
-        raise UserError(f"{where}.omega must be two positive finite numbers (pitch, yaw) in rad/s, got {omega!r}.")
-    if not _positive_pair(zeta):
-        raise UserError(f"{where}.zeta must be two positive finite damping ratios (pitch, yaw), got {zeta!r}.")
-    if tracking_time_s is not None and (isinstance(tracking_time_s, bool) or not isinstance(tracking_time_s, (int, float))
-                                        or not math.isfinite(tracking_time_s) or tracking_time_s <= 0):
-        raise UserError(f"{where}.tracking_time_s must be a positive number of seconds, got {tracking_time_s!r}.")
+    numbers(omega, 2, f"{where}.omega", "two positive finite numbers (pitch, yaw) in rad/s", positive=True)
+    numbers(zeta, 2, f"{where}.zeta", "two positive finite damping ratios (pitch, yaw)", positive=True)
+    if tracking_time_s is not None:
+        check_number(tracking_time_s, f"{where}.tracking_time_s", "a positive number of seconds", positive=True)
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ import numpy as np
 import tomli_w
 
 from twin.core.errors import UserError
-from twin.core.tomlfiles import read_document
+from twin.core.tomlfiles import number, read_document, table, text
 
 #: Parameter names in file order, with their SI units.
 UNITS: dict[str, str] = {
@@ -183,33 +183,17 @@ def from_dict(doc: dict, where: str, name: str) -> ParamSet:
     The document has a ``[values]`` table with every field of :data:`FIELDS`, optional top-level
     ``name`` and ``description`` strings, and an optional ``[sources]`` table of strings.
     """
-    allowed_top = {"name", "description", "values", "sources"}
-    for k in doc:
-        if k not in allowed_top:
-            raise UserError(f"{where}: unknown top-level key '{k}' (expected name, description, [values], [sources]).")
-    values = doc.get("values")
-    if not isinstance(values, dict):
-        raise UserError(f"{where}: missing table [values] with the parameters {', '.join(FIELDS)}.")
-    for k in values:
-        if k not in UNITS:
-            raise UserError(f"{where}: unknown field 'values.{k}' (known: {', '.join(FIELDS)}).")
-    kwargs = {}
-    for k in FIELDS:
-        if k not in values:
-            raise UserError(f"{where}: missing field 'values.{k}' ({MEANING[k]}, {UNITS[k]}).")
-        v = values[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise UserError(f"{where}: field 'values.{k}' must be a number in {UNITS[k]}, got {type(v).__name__} {v!r}.")
-        kwargs[k] = float(v)
+    table(doc, where, ("name", "description", "values", "sources"), what="top-level key",
+          listing="expected name, description, [values], [sources]")
+    values = table(doc, where, FIELDS, key="values", required=f"with the parameters {', '.join(FIELDS)}")
+    kwargs = {k: number(values, k, where, finite=False, unit=UNITS[k], hint=f"{MEANING[k]}, {UNITS[k]}",
+                        path="values") for k in FIELDS}
     for key in ("name", "description"):
-        if key in doc and not isinstance(doc[key], str):
-            raise UserError(f"{where}: field '{key}' must be a string.")
+        text(doc, key, where)
     sources = doc.get("sources", {})
     if not isinstance(sources, dict) or any(not isinstance(s, str) for s in sources.values()):
         raise UserError(f"{where}: [sources] must be a table of strings, one per field.")
-    for k in sources:
-        if k not in UNITS:
-            raise UserError(f"{where}: unknown field 'sources.{k}' (known: {', '.join(FIELDS)}).")
+    table(doc, where, FIELDS, key="sources")
     src = {k: sources.get(k, f"user file {where}") for k in FIELDS}
     p = ParamSet(name=doc.get("name", name), description=doc.get("description", ""), sources=src, **kwargs)
     validate(p, where)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.core.errors import UserError
-from twin.core.tomlfiles import number
+from twin.core.tomlfiles import integer, number, pair, table
 
 KINDS = ("multisine", "prbs", "chirp", "steps")
 
@@ -218,13 +218,7 @@ class Steps:
 
 # -- reading a table -------------------------------------------------------------------------------
 def _pair(d: dict, key: str, where: str, default=None) -> tuple[float, float]:
-    if key not in d and default is not None:
-        return tuple(default)
-    v = d.get(key)
-    if not (isinstance(v, list) and len(v) == 2 and all(
-            not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x) for x in v)):
-        raise UserError(f"{where}: field '{key}' must be two finite numbers [pitch, yaw] in volts, got {v!r}.")
-    return float(v[0]), float(v[1])
+    return pair(d, key, where, default, "two finite numbers [pitch, yaw] in volts", lists_only=True)
 
 
 def from_dict(doc: dict, where: str = "[excitation]"):
@@ -236,30 +230,22 @@ def from_dict(doc: dict, where: str = "[excitation]"):
         Unknown kind or field, or a missing, non-numeric or out-of-range value (the sentence names
         ``where`` and the field).
     """
-    if not isinstance(doc, dict):
-        raise UserError(f"{where}: must be a table.")
+    table(doc, where)
     kind = doc.get("kind")
     if kind not in KINDS:
         raise UserError(f"{where}: field 'kind' must be one of {', '.join(KINDS)}, got {kind!r}.")
-    for k in doc:
-        if k not in _FIELDS[kind]:
-            known = ", ".join(sorted(_FIELDS[kind]))
-            raise UserError(f"{where}: unknown field '{k}' for kind '{kind}' (known: {known}).")
+    table(doc, where, sorted(_FIELDS[kind]), note=f" for kind '{kind}'")
     start = number(doc, "start_s", where, 0.0)
     offset = _pair(doc, "offset_v", where, (0.0, 0.0))
     if kind == "multisine":
-        n = doc.get("n_tones", 10)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise UserError(f"{where}: field 'n_tones' must be a positive integer, got {n!r}.")
+        n = integer(doc, "n_tones", where, 10, minimum=1)
         f0 = number(doc, "f_min_hz", where, positive=True)
         f1 = number(doc, "f_max_hz", where, positive=True)
         if f1 <= f0:
             raise UserError(f"{where}: f_max_hz ({f1:g}) must exceed f_min_hz ({f0:g}).")
         return Multisine(_pair(doc, "amplitude_v", where), f0, f1, n, start, offset)
     if kind == "prbs":
-        order = doc.get("order", 10)
-        if isinstance(order, bool) or not isinstance(order, int):
-            raise UserError(f"{where}: field 'order' must be an integer, got {order!r}.")
+        order = integer(doc, "order", where, 10)
         return Prbs(_pair(doc, "amplitude_v", where), number(doc, "clock_s", where, positive=True), order, start,
                     offset)
     if kind == "chirp":
