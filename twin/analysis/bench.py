@@ -321,7 +321,7 @@ def batch(steps_by_n: dict[int, int], repeats: int = 1) -> dict:
 # -- controllers -------------------------------------------------------------------------------------
 def controller_updates(seconds: float, repeats: int) -> dict:
     """Microseconds per ``update()`` of each controller over the measurements of a Case I run."""
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.core.measurement import Measurement
 
     sc, truth, belief = _case1()
@@ -335,7 +335,7 @@ def controller_updates(seconds: float, repeats: int) -> dict:
     for name in ("learning", "pid", "lqr"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ctrl = make_controller(name, belief, sc.control_period, learning=sc.learning)
+            ctrl = make_controller(name, belief, sc.control_period, sc.config_for(name))
         best = math.inf
         for _ in range(repeats):
             ctrl.reset()

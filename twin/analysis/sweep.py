@@ -176,7 +176,7 @@ def run_job(job: Job) -> tuple[tuple, dict]:
         plant = make_batch_plant(job.plant, list(job.sets), control_period=sc.control_period,
                                  disturbance=sc.disturbance, realism=sc.realism)
         ctrl = make_batch_controller(job.controller, job.belief, sc.control_period, len(job.sets),
-                                     learning=sc.learning)
+                                     **{job.controller: sc.config_for(job.controller)})
         try:
             res = run_batch(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state)
         finally:
@@ -188,7 +188,7 @@ def run_job(job: Job) -> tuple[tuple, dict]:
 
 def _single_runs(job: Job) -> dict:
     """The figures of each draw of ``job``, one compiled single run each, stacked as the batch's."""
-    from controllers.factory import make_controller
+    from controllers.registry import make_controller
     from twin.sim.loop import run_loop
     from twin.plants.mujoco_plant import MujocoWarningError
     from twin.plants.registry import make_plant
@@ -200,7 +200,7 @@ def _single_runs(job: Job) -> dict:
             warnings.simplefilter("ignore")
             plant = make_plant(job.plant, p, control_period=sc.control_period, disturbance=sc.disturbance,
                                realism=sc.realism)
-            ctrl = make_controller(job.controller, job.belief, sc.control_period, learning=sc.learning)
+            ctrl = make_controller(job.controller, job.belief, sc.control_period, sc.config_for(job.controller))
         memory = MemoryRecorder()     # keeps the rows before a failure, which run_loop then raises
         failed = False
         try:

@@ -35,4 +35,37 @@ def _save(a) -> int:
 def _check(a) -> int:
     sc = scenarios.load(a.file)
     print(f"{a.file}: a valid scenario '{sc.name}' ({sc.duration_s:g} s at {sc.control_rate_hz:g} Hz).")
+    print("controllers, as configured by its tables:")
+    for line in controller_lines(sc):
+        print(f"  {line}")
     return 0
+
+
+def controller_lines(sc) -> list[str]:
+    """One line per registered controller: ``[name]`` and its configuration as ``key = value`` pairs.
+
+    Nested tables are flattened to dotted keys (``pitch.k1_0 = 5.0``); a configuration equal to the
+    controller's defaults says so.
+    """
+    from controllers.registry import CONTROLLERS
+
+    def value(v) -> str:
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return tomli_w.dumps({"v": v})[4:].strip()     # TOML's spelling: true, "text", inf
+
+    def flat(d: dict, prefix: str = "") -> list[str]:
+        out = []
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out += flat(v, f"{prefix}{k}.")
+            else:
+                out.append(f"{prefix}{k} = {value(v)}")
+        return out
+
+    lines = []
+    for name, e in CONTROLLERS.items():
+        cfg = sc.config_for(name)
+        note = " (the defaults)" if cfg == e.config_type() else ""
+        lines.append(f"[{name}]{note} " + ", ".join(flat(cfg.to_dict())))
+    return lines

@@ -221,11 +221,9 @@ def numbers(v, n: int, name: str, what: str, *, finite: bool = True, minimum: fl
     UserError
         ``<name> must be <what>, got <v>.``
     """
-    ok = (isinstance(v, list) or (isinstance(v, tuple) and not lists_only)) and len(v) == n         and all(_is_number(x, finite) for x in v)
-    if ok and minimum is not None:
-        ok = all(x >= minimum for x in v)
-    if ok and positive:
-        ok = all(x > 0 for x in v)
+    listed = isinstance(v, list) or (isinstance(v, tuple) and not lists_only)
+    ok = listed and len(v) == n and all(_is_number(x, finite) and (minimum is None or x >= minimum)
+                                        and (not positive or x > 0) for x in v)
     if not ok:
         raise UserError(f"{name} must be {what}, got {v!r}.")
     return tuple(float(x) for x in v)

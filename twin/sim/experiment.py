@@ -10,7 +10,7 @@ import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from controllers.factory import make_controller
+from controllers.registry import make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
@@ -33,8 +33,8 @@ class RunResult:
 
 
 def controller_for(sc: Scenario, name: str, belief, control_period: float):
-    """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
-    controller = make_controller(name, belief, control_period, learning=sc.learning)
+    """The controller ``name`` configured by the scenario's ``[name]`` table (its known excitation added, if any)."""
+    controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")

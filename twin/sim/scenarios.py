@@ -2,8 +2,11 @@
 
 A scenario says what to fly (references, initial state, duration, control rate), on what (the
 plant's true parameter set, the disturbance, the sensors' realism) and with which settings of the
-controllers (the learning controller's initial gains, desired gains and learning rates; the plant
-belief the controllers use). Angles in scenario files are in degrees; :class:`Scenario` holds radians.
+controllers: one table per registered controller (:data:`controllers.registry.CONTROLLERS`), read
+with that controller's configuration type: ``[learning]`` (initial gains, desired gains, learning
+rates), ``[pid]`` (pole placement), ``[lqr]`` (weights), and the plant belief the controllers use.
+A table left out means that controller's defaults. Angles in scenario files are in degrees;
+:class:`Scenario` holds radians.
 
 Built-in scenarios (``twin/sim/scenario_files/``):
 
@@ -33,8 +36,9 @@ import numpy as np
 import tomli_w
 
 from controllers.learning import LearningConfig
+from controllers.registry import CONTROLLERS
 from twin.core.errors import UserError
-from twin.core.tomlfiles import number, read_document
+from twin.core.tomlfiles import flag, integer, number, read_document, table, text
 from twin.plants.base import Disturbance
 from twin.core.reference import AxisSignal, Reference
 from twin.plants.sensors import Realism
@@ -42,7 +46,7 @@ from twin.core.units import deg, rad
 
 BUILTIN = ("case1", "case2", "case3", "sysid")
 _TOP = {"name", "description", "duration_s", "control_rate_hz", "params", "controller_params",
-        "initial_state", "reference", "disturbance", "realism", "learning", "excitation"}
+        "initial_state", "reference", "disturbance", "realism", "excitation", *CONTROLLERS}
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,10 @@ class Scenario:
     reference : Reference
     disturbance : Disturbance
     realism : Realism
-    learning : LearningConfig
+    controller_configs : dict of str to config
+        The configuration of every registered controller, by name (``learning`` ->
+        :class:`~controllers.learning.LearningConfig`, ``pid`` -> :class:`~controllers.pid.PidConfig`,
+        ...), read from the scenario's ``[name]`` tables; :meth:`config_for` looks one up.
     excitation : dict or None
         For open-loop scenarios (``sysid``): the voltage profile, see :mod:`twin.sim.excitation`.
     """
@@ -80,8 +87,35 @@ class Scenario:
     reference: Reference
     disturbance: Disturbance
     realism: Realism
-    learning: LearningConfig
+    controller_configs: dict = field(default_factory=dict)
     excitation: dict | None = field(default=None)
+
+    def __post_init__(self):
+        configs = dict(self.controller_configs)
+        for name, e in CONTROLLERS.items():
+            c = configs.setdefault(name, e.config_type())
+            if not isinstance(c, e.config_type):
+                raise TypeError(f"scenario config of '{name}' must be a {e.config_type.__name__}, "
+                                f"not {type(c).__name__}")
+        object.__setattr__(self, "controller_configs", configs)
+
+    def config_for(self, name: str):
+        """The configuration the scenario gives controller ``name`` (its defaults if it has no table).
+
+        Raises
+        ------
+        UserError
+            For a name that is not a registered controller.
+        """
+        if name not in self.controller_configs:
+            from controllers.registry import entry
+            entry(name)                       # the one sentence for an unknown controller
+        return self.controller_configs[name]
+
+    @property
+    def learning(self) -> LearningConfig:
+        """The learning controller's configuration (``config_for('learning')``)."""
+        return self.controller_configs["learning"]
 
     @property
     def control_period(self) -> float:
@@ -89,30 +123,22 @@ class Scenario:
         return 1.0 / self.control_rate_hz
 
     def replace(self, **changes) -> "Scenario":
-        """A copy with some fields changed."""
+        """A copy with some fields changed; ``learning=``, ``pid=``, ... replace one controller's config."""
         import dataclasses
-        return dataclasses.replace(self, **changes)
+        configs = dict(changes.pop("controller_configs", self.controller_configs))
+        for name in CONTROLLERS:
+            if name in changes:
+                configs[name] = changes.pop(name)
+        return dataclasses.replace(self, controller_configs=configs, **changes)
 
 
 # -- reading -------------------------------------------------------------------------------------
 
-def _table(doc: dict, key: str, where: str, allowed: set, required=False) -> dict:
-    t = doc.get(key, {})
-    if key not in doc and required:
-        raise UserError(f"{where}: missing table [{key}].")
-    if not isinstance(t, dict):
-        raise UserError(f"{where}: '{key}' must be a table.")
-    for k in t:
-        if k not in allowed:
-            raise UserError(f"{where}: unknown field '{key}.{k}' (known: {', '.join(sorted(allowed))}).")
-    return t
+_SIGNAL = ("amplitude_deg", "kind", "offset_deg", "omega_rad_s", "phase_rad")
 
 
 def _signal(d: dict, where: str) -> AxisSignal:
-    allowed = {"kind", "amplitude_deg", "omega_rad_s", "phase_rad", "offset_deg"}
-    for k in d:
-        if k not in allowed:
-            raise UserError(f"{where}: unknown field '{k}' (known: {', '.join(sorted(allowed))}).")
+    table(d, where, _SIGNAL)
     kind = d.get("kind", "constant")
     if kind not in ("constant", "sin", "cos"):
         raise UserError(f"{where}: field 'kind' must be constant, sin or cos, got {kind!r}.")
@@ -121,23 +147,30 @@ def _signal(d: dict, where: str) -> AxisSignal:
                       offset=rad(number(d, "offset_deg", where, 0.0)))
 
 
+def controller_configs(doc: dict, where: str) -> dict:
+    """Every registered controller's configuration from the document's ``[name]`` tables.
+
+    Each table is read by that controller's ``config_type.from_dict``, whose sentences name
+    ``<where> [name].field``; a controller without a table gets its defaults.
+    """
+    return {name: e.config_type.from_dict(doc.get(name, {}), where=f"{where} [{name}]")
+            for name, e in CONTROLLERS.items()}
+
+
 def from_dict(doc: dict, where: str, name: str) -> Scenario:
     """Build and validate a scenario from a parsed TOML document (layout: see :func:`to_dict`)."""
-    for k in doc:
-        if k not in _TOP:
-            raise UserError(f"{where}: unknown top-level key '{k}' (known: {', '.join(sorted(_TOP))}).")
+    table(doc, where, sorted(_TOP), what="top-level key")
     for key in ("name", "description", "params", "controller_params"):
-        if key in doc and not isinstance(doc[key], str):
-            raise UserError(f"{where}: field '{key}' must be a string.")
+        text(doc, key, where)
     duration = number(doc, "duration_s", where, positive=True)
     rate = number(doc, "control_rate_hz", where, 1000.0, positive=True)
-    ini = _table(doc, "initial_state", where, {"theta_deg", "psi_deg", "theta_dot_deg_s", "psi_dot_deg_s"})
-    x0 = rad(np.array([number(ini, k, f"{where} [initial_state]", 0.0)
-                       for k in ("theta_deg", "psi_deg", "theta_dot_deg_s", "psi_dot_deg_s")]))
-    ref = _table(doc, "reference", where, {"pitch", "yaw"})
+    state_keys = ("theta_deg", "psi_deg", "theta_dot_deg_s", "psi_dot_deg_s")
+    ini = table(doc, where, sorted(state_keys), key="initial_state")
+    x0 = rad(np.array([number(ini, k, f"{where} [initial_state]", 0.0) for k in state_keys]))
+    ref = table(doc, where, ["pitch", "yaw"], key="reference")
     reference = Reference(_signal(ref.get("pitch", {}), f"{where} [reference.pitch]"),
                           _signal(ref.get("yaw", {}), f"{where} [reference.yaw]"))
-    dd = _table(doc, "disturbance", where, {"kind", "pitch", "yaw", "start_s"})
+    dd = table(doc, where, ["kind", "pitch", "start_s", "yaw"], key="disturbance")
     kind = dd.get("kind", "acceleration")
     if kind not in ("acceleration", "torque"):
         raise UserError(f"{where}: field 'disturbance.kind' must be 'acceleration' (rad/s^2) or 'torque' (N m), "
@@ -145,34 +178,30 @@ def from_dict(doc: dict, where: str, name: str) -> Scenario:
     dist = Disturbance(kind=kind, pitch=number(dd, "pitch", f"{where} [disturbance]", 0.0),
                        yaw=number(dd, "yaw", f"{where} [disturbance]", 0.0),
                        start_s=number(dd, "start_s", f"{where} [disturbance]", 0.0))
-    rr = _table(doc, "realism", where, {"encoder_counts", "rate_from_encoder", "rate_filter_hz", "noise_std_deg",
-                                        "seed", "rotor_tau_s"})
+    rr = table(doc, where, sorted(("encoder_counts", "rate_from_encoder", "rate_filter_hz", "noise_std_deg",
+                                   "seed", "rotor_tau_s")), key="realism")
     counts = rr.get("encoder_counts", False)
     if counts is False:
         counts = None
     elif not (isinstance(counts, list) and len(counts) == 2 and all(isinstance(c, int) and c > 0 for c in counts)):
         raise UserError(f"{where}: field 'realism.encoder_counts' must be false or two positive integers "
                         f"(counts per revolution, pitch and yaw), got {counts!r}.")
-    rfe = rr.get("rate_from_encoder", False)
-    if not isinstance(rfe, bool):
-        raise UserError(f"{where}: field 'realism.rate_from_encoder' must be true or false.")
-    seed = rr.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise UserError(f"{where}: field 'realism.seed' must be a non-negative integer, got {seed!r}.")
+    rfe = flag(rr, "rate_from_encoder", where, False, path="realism")
+    seed = integer(rr, "seed", where, 0, minimum=0, path="realism")
     realism = Realism(encoder_counts=None if counts is None else tuple(counts), rate_from_encoder=rfe,
                       rate_filter_hz=number(rr, "rate_filter_hz", f"{where} [realism]", 50.0, positive=True),
                       noise_std_rad=rad(number(rr, "noise_std_deg", f"{where} [realism]", 0.0)),
                       seed=seed, rotor_tau_s=number(rr, "rotor_tau_s", f"{where} [realism]", 0.0))
     if realism.noise_std_rad < 0 or realism.rotor_tau_s < 0:
         raise UserError(f"{where}: realism noise and rotor lag must not be negative.")
-    learning = LearningConfig.from_dict(doc.get("learning", {}), where=f"{where} [learning]")
+    configs = controller_configs(doc, where)
     excitation = doc.get("excitation")
-    if excitation is not None and not isinstance(excitation, dict):
-        raise UserError(f"{where}: 'excitation' must be a table.")
+    if excitation is not None:
+        table(doc, where, key="excitation")
     return Scenario(name=doc.get("name", name), description=doc.get("description", ""), duration_s=duration,
                     control_rate_hz=rate, params=doc.get("params", "paper"),
                     controller_params=doc.get("controller_params", "paper"), initial_state=x0,
-                    reference=reference, disturbance=dist, realism=realism, learning=learning,
+                    reference=reference, disturbance=dist, realism=realism, controller_configs=configs,
                     excitation=excitation)
 
 
@@ -210,8 +239,9 @@ def to_dict(sc: Scenario) -> dict:
         "realism": {"encoder_counts": list(r.encoder_counts) if r.encoder_counts else False,
                     "rate_from_encoder": r.rate_from_encoder, "rate_filter_hz": r.rate_filter_hz,
                     "noise_std_deg": float(deg(r.noise_std_rad)), "seed": r.seed, "rotor_tau_s": r.rotor_tau_s},
-        "learning": sc.learning.to_dict(),
     }
+    for name in CONTROLLERS:
+        doc[name] = sc.config_for(name).to_dict()
     if sc.excitation is not None:
         doc["excitation"] = sc.excitation
     return doc
