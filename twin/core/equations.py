@@ -26,10 +26,9 @@ Two decisions differ from the equations as printed (see ``../shared/paper/NOTES.
 disturbance ``d`` of Eq. (7) is an angular acceleration; a plant turns it into
 ``tau = (a1 d_p, b1 d_y)``.
 
-Integrator error (measured, ``tests/test_analytic.py``): over 10 s of a chirp-driven motion with the
-input held for 40 ms, RK4 against SciPy's DOP853 at rtol 1e-12 is off by 1.1e-8 at a 40 ms step,
-6.8e-10 at 20 ms, 4.2e-11 at 10 ms and 6.9e-14 (round-off) at the twin's 1 ms: fourth order, a ratio
-of 16 per halving.
+Integration: classical RK4 with the input held over the step (:func:`rk4_step`), fourth order; at
+the twin's 1 ms step its error is at round-off (docs/validation.md, "Integrator error of the
+analytic model", has the figures and the command; ``tests/test_analytic.py`` checks the order).
 """
 
 from __future__ import annotations

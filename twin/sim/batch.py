@@ -13,19 +13,19 @@ the plant reads and writes in place, and one ``Batch.step`` per control period (
 with rotor lag) advances all of them in C, on ``threads`` threads. The controller runs between two
 calls as one vectorized numpy evaluation on ``(n, 2)`` arrays. Each rollout equals a loop over one
 ``MjData`` bit for bit (MuJoCo's guarantee, and ``tests/test_batch.py`` checks it against the single
-runs). The engine before it, one ``mujoco.rollout`` call per control step (state in, state out),
-costs as much with one model shared by all rollouts and 1.5 times as much at n = 1000 rollouts of
-distinct parameter sets (docs/performance.md §2).
+runs). It replaced one ``mujoco.rollout`` call per control step (state in, state out), which costs
+as much with one model shared by all rollouts and more with distinct parameter sets
+(docs/performance.md §2 has the figures and how they were taken).
 
 Each rollout's parameter set compiles its own :func:`twin.plants.mujoco_plant.dynamics_model` (models/aero.xml
 with the visual elements removed, as :class:`twin.plants.mujoco_plant.MujocoPlant` steps it: geoms, meshes,
-materials and sensors carry no dynamics there, and without them a step costs a quarter less with
-the same trajectory bit for bit). The batch runs on the first model with every model field in which
+materials and sensors carry no dynamics there, and without them a step is cheaper, with the same
+trajectory bit for bit; docs/performance.md §2, "The dynamics-only model"). The batch runs on the first model with every model field in which
 the rollouts' models differ *expanded* to their values (``Batch.expand``: masses, inertias, gears,
 damping and what the compiler derives from them; 7 small arrays when Jp and Kpp vary), which steps
 as fast as one shared model; ``per_rollout = 'models'`` gives the batch the compiled models themselves
 (``Batch.set_models``), the same bits but 10 kB of model per rollout to walk through at every call,
-which at n = 1000 no longer fits the cache (1.5 times slower). A difference that expansion cannot
+which at n = 1000 no longer fits the cache (slower: docs/performance.md §2). A difference that expansion cannot
 carry (a field MuJoCo keeps as shared asset data, or ``MjModel.stat`` of a model with constraints,
 whose solver it scales) falls back to ``set_models``.
 
@@ -33,7 +33,7 @@ As in :class:`twin.plants.mujoco_plant.MujocoPlant`:
 
 * an ``acceleration`` disturbance ``d`` becomes the torque ``M(q) d`` with the analytic mass
   matrix (:func:`twin.core.equations.inertia`), not MuJoCo's ``mj_mulM`` (which needs a forward pass per
-  rollout per step); the two matrices agree to 8e-16 relative (off-diagonal below 1e-18);
+  rollout per step); the two matrices agree to round-off (docs/performance.md §2);
 * the true acceleration (``Measurement.accel``) is computed only when the controller asks for it
   (the learning law with ``accel_source = 'true'``), by ``Batch.forward`` (``mj_forward`` in each
   rollout, under the inputs of the step just made).

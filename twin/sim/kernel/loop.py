@@ -1,9 +1,9 @@
 """The compiled closed loop behind :func:`twin.sim.loop.run_loop`: which runs it can take, and running them.
 
 :func:`twin.sim.loop.run_loop` is the project's one closed loop; on a simulated plant with a shipped
-controller and a scenario reference, nearly all of its time was Python around a 6-us MuJoCo step
-(docs/performance.md). This module lets the same loop run its steps in C (``closed_loop.c``), in
-blocks, while everything else stays where it was: the plant and controller objects are built,
+controller and a scenario reference, nearly all of its time was Python around MuJoCo's step
+(docs/performance.md §1 has the figures). This module lets the same loop run its steps in C
+(``closed_loop.c``), in blocks, while everything else stays where it was: the plant and controller objects are built,
 reset and left in their final state by their own Python code, the recorders receive the same rows
 (a block at a time, :meth:`twin.core.recording.Recorder.record_block` where they have it), the progress
 callback and Ctrl-C work between blocks, and the summary is computed from the same recording.
