@@ -1,8 +1,8 @@
 """A chunked, indexed MCAP file written from pre-built chunks.
 
-The ``mcap`` package's :class:`mcap.writer.Writer` builds a chunk one message at a time, about 3 µs
-a message in Python (measured: 3.1 µs/message on this project's 2-core machine), which at seven
-topics a step would cost more than the whole budget of a logged step. This writer takes a chunk's
+The ``mcap`` package's :class:`mcap.writer.Writer` builds a chunk one message at a time in Python,
+which at seven topics a step would cost more than the whole budget of a logged step (docs/logs.md,
+"Cost", has the figure). This writer takes a chunk's
 records already laid out (:mod:`twin.io.log.chunks` builds a chunk of steps' records with a few numpy
 operations) and does the rest of the file the way the MCAP specification lays it out: magic, header,
 schemas and channels in the data section, chunks each followed by their message indexes, metadata and
@@ -14,7 +14,7 @@ written once instead of copied twice).
 
 A chunk is compressed with zstd at the settings of :data:`ZSTD_LEVEL` (chosen on measurements of a
 real run's chunks) and checksummed with CRC-32 (``fastcrc``'s, the same checksum as ``zlib.crc32``
-at about ten times its speed, when it is installed, as pymavlink installs it).
+and faster, when it is installed, as pymavlink installs it).
 
 Each :meth:`McapFile.write_chunk` ends with a flush of the file object, so a complete chunk is in the
 operating system's hands (safe from a SIGKILL of this process, not from a power cut) the moment the
@@ -35,7 +35,7 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, Data
                           Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC
 
-try:  # about 10x faster than zlib's crc32, the same checksum (fastcrc comes with pymavlink)
+try:  # faster than zlib's crc32, the same checksum (fastcrc comes with pymavlink; docs/logs.md, "Cost")
     from fastcrc.crc32 import iso_hdlc as crc32
 except ImportError:  # pragma: no cover
     from zlib import crc32
@@ -44,10 +44,10 @@ _ZSTD = b"zstd"
 
 #: zstd settings of the chunks: level 1 with a minimum match of 4 bytes (level 1's own is 7) and a
 #: hash table of 2**13 entries (its own: 2**14). Chosen by measurement on a Case I run's chunks of
-#: 2048 steps (docs/logs.md): about 1.2 us a step against 2.0 us for zstd's default level 3, with
-#: slightly smaller chunks than level 3 gives (251 against 254 bytes a step; plain level 1: 262).
-#: Why the short match pays on these records was not analysed; only measured. Any zstd decoder
-#: reads the chunks (the settings change how the compressor searches, not the format).
+#: 2048 steps: faster than zstd's default level 3, with slightly smaller chunks than level 3 gives
+#: (docs/logs.md, "Cost", has the figures). Why the short match pays on these records was not
+#: analysed. Any zstd decoder reads the chunks (the settings change how the compressor searches,
+#: not the format).
 ZSTD_LEVEL = 1
 ZSTD_MIN_MATCH = 4
 ZSTD_HASH_LOG = 13

@@ -224,9 +224,9 @@ def frame_transforms_block(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarra
     The same ``foxglove.FrameTransforms`` messages (tests/test_log.py parses both and compares them),
     encoded with every field present and the timestamps as fixed-width varints, so that every step
     has the same layout (:data:`FRAME_TRANSFORMS_PAYLOAD`) and a batch is filled slot by slot in
-    numpy instead of building one protobuf object per step (which cost the logger's thread about
-    5 us a step). The recorder lays the same payloads out inside its chunk's step records
-    (:class:`twin.io.log.chunks.StepLayout`).
+    numpy instead of building one protobuf object per step (which cost the logger's thread more than
+    the rest of a step's logging; docs/logs.md, "Cost"). The recorder lays the same payloads out
+    inside its chunk's step records (:class:`twin.io.log.chunks.StepLayout`).
     """
     layout = FRAME_TRANSFORMS_PAYLOAD
     n = np.asarray(log_ns).shape[0]

@@ -1,8 +1,8 @@
 """The MCAP recorder: every control step of a run, to a file Foxglove opens without a plugin.
 
 :class:`McapRecorder` implements :class:`twin.core.recording.Recorder` and its optional block method
-(:class:`twin.core.recording.BlockRecorder`). The loop's thread copies each row into a buffer (about
-0.7 us a row, a lock and a clock read included), or a whole block of rows with one slice copy
+(:class:`twin.core.recording.BlockRecorder`). The loop's thread copies each row into a buffer (a
+lock, a clock read and a row copy), or a whole block of rows with one slice copy
 (``record_block``: the same messages, sequence numbers and log times; every row of a block has the
 block's arrival as its publish time). Buffered rows become chunks (:mod:`twin.io.log.chunks`),
 compressed with zstd (:mod:`twin.io.log.mcapfile`) and written, each chunk followed by a flush to the
@@ -16,9 +16,8 @@ a file. Who writes the chunks is a choice (``writes_in_loop``):
   the vehicle) needs, since a chunk costs milliseconds;
 - the loop's own thread, for simulated runs (``run``, ``compare``, ``reproduce``): a second thread
   sharing the GIL with a loop that releases it at every ``mj_step`` makes the two hand the GIL back
-  and forth thousands of times a second, which costs more than the writing itself (measured, Case I
-  on MuJoCo with the Python loop: +15-17 us a step with the thread, +4-6 us written in the loop,
-  before the encoding of docs/logs.md's 2026-12-15 figures). A watchdog thread still
+  and forth thousands of times a second, which costs more than the writing itself (docs/logs.md,
+  "Cost", has the figures and the commands). A watchdog thread still
   writes what waits when the loop stops recording (a stall), so the SIGKILL bound holds either way.
   The compiled loop (:mod:`twin.sim.kernel`) holds no GIL while it computes a block, so
   :func:`twin.sim.loop.run_loop` gives it the writer thread instead, which then works on another core.
@@ -58,7 +57,7 @@ FORMAT_VERSION = "1"
 FLUSH_INTERVAL_S = 0.5
 #: Default steps per chunk when the loop runs faster than real time (~1.4 MB uncompressed per chunk
 #: at 705 bytes a step: the chunk being laid out and compressed stays in a core's L2 cache, which
-#: made logging ~0.3 us a step cheaper than 8192 steps did; the file is the same size).
+#: made logging cheaper than 8192 steps did, for the same file size; docs/logs.md, "Cost").
 CHUNK_STEPS = 2048
 
 
