@@ -37,8 +37,8 @@ other run) it falls back to ordinary least squares and says so.
 **Confidence intervals.** The covariance of the estimates is the heteroskedasticity- and
 autocorrelation-consistent (Newey-West, Bartlett weights) estimate from the residuals, with a lag
 window of the kernel's full width: the residuals of smoothed signals are correlated over that
-span, and the naive ``s^2 (X'X)^-1`` understates the intervals about threefold (measured on the
-sysid run, ratio 2.7 to 3.6 per parameter). Intervals are 95 % (±1.96 standard errors).
+span, and the naive ``s^2 (X'X)^-1`` understates the intervals several times over (docs/validation.md,
+"Intervals", has the sysid run's ratios). Intervals are 95 % (±1.96 standard errors).
 """
 
 from __future__ import annotations
@@ -60,9 +60,9 @@ REQUIRED = ("t", "meas_theta", "meas_psi", "v_p", "v_y")
 #: has the excitation, these make the instruments.
 KNOWN_SIGNALS = ("ctrl.exc_p", "ctrl.exc_y", "ref_theta", "ref_psi")
 #: Default standard deviation of the smoothing kernel, s. The second derivative of a quantized
-#: angle (3.1e-3 rad per pitch count) is noise of order ``q / sigma^2``; at 40 ms the sysid run's
-#: R^2 is about 0.5 on pitch and 0.85 on yaw, against 0.07 and 0.2 at 20 ms (measured, see
-#: docs/validation.md). The kernel passes 88 % of a 2 Hz tone, and since regressors and
+#: angle (3.1e-3 rad per pitch count) is noise of order ``q / sigma^2``, so a wider kernel fits the
+#: sysid run far better (docs/validation.md, "Signals", has the R^2 at 40 and 20 ms and the commands).
+#: The kernel passes 88 % of a 2 Hz tone (exp(-(2 pi f sigma)^2 / 2)), and since regressors and
 #: accelerations are smoothed alike the attenuation costs information, not accuracy.
 SMOOTHING_S = 0.04
 Z95 = 1.959963984540054

@@ -253,14 +253,14 @@ class Quality:
     finite_floor: bool
 
 
-#: "fast": what videos use, about 20x cheaper than "best" on Mesa's llvmpipe (64-100 against 3-5 frames/s at
-#: 640x480, docs/render.md).
+#: "fast": what videos use, many times cheaper than "best" on Mesa's llvmpipe (docs/render.md, "Quality
+#: and speed", has the frame rates and the command).
 #: "best": what snapshots use.
 QUALITIES = {"fast": Quality(samples=0, shadows=False, reflection=False, finite_floor=True),
              "best": Quality(samples=4, shadows=True, reflection=True, finite_floor=False)}
-#: The finite floor of the "fast" quality: half of its side and its render grid, m (measured
-#: 9.5 ms instead of 14-20 ms a 640x480 frame on llvmpipe, 2 cores; the texture, in texels per
-#: metre, is unchanged).
+#: The finite floor of the "fast" quality: half of its side and its render grid, m. MuJoCo draws an
+#: infinite plane as a dense grid out to the far clip plane, a large share of a frame on llvmpipe
+#: (docs/render.md, "Quality and speed"); the texture, in texels per metre, is unchanged.
 FLOOR_HALF_SIZE_M, FLOOR_GRID_M = 50.0, 5.0
 #: Name of the floor geom in models/scene.xml.
 FLOOR_GEOM = "floor"
@@ -270,7 +270,7 @@ GHOST_RGBA = (0.55, 0.90, 1.0, 0.35)
 GHOST_PREFIX = "ghost_"
 #: Geoms of aero.xml the ghost keeps: the beam and the two shrouds outline the attitude; the
 #: blades, struts, motors and the yoke would add clutter and cost (transparent geoms are drawn
-#: after sorting; the full copy cost 7 ms a frame on llvmpipe, these three 2 ms).
+#: after sorting; docs/render.md, "Quality and speed", has what each costs a frame).
 GHOST_GEOMS = ("beam_tube", "pitch_shroud", "yaw_shroud")
 
 

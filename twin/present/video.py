@@ -24,9 +24,9 @@ import numpy as np
 
 from twin.core.errors import UserError
 
-#: x264 speed/size trade-off. "veryfast" encodes 640x480 at several hundred frames per second on
-#: one core (measured on the project's 2-core machine), far above the renderer, at a file size
-#: close to the default "medium" preset for this kind of content (flat colours, little motion).
+#: x264 speed/size trade-off. "veryfast" encodes 640x480 far faster than the renderer draws it
+#: (docs/render.md, "Quality and speed"), at a file size close to the default "medium" preset for
+#: this kind of content (flat colours, little motion).
 X264_PRESET = "veryfast"
 #: Constant rate factor: 23 is x264's default, visually clean for rendered scenes.
 X264_CRF = 23

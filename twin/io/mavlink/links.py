@@ -39,9 +39,9 @@ from twin.io.mavlink.frames import Frame, FrameParser
 #: Datagrams read from one socket per receive call at most, so one flooding peer cannot starve the loop.
 MAX_READS_PER_CALL = 256
 #: While busy-polling, give the core away (``sched_yield``) at most once per this many seconds. A
-#: yield with another job runnable on the core costs that job's whole time slice (measured: yielding
-#: between every poll made lockstep about 10 % slower on a lightly loaded machine); a lockstep reply
-#: normally comes within ~0.1 ms, so the first yield falls after it.
+#: yield with another job runnable on the core costs that job's whole time slice (yielding between
+#: every poll made lockstep slower: docs/mavlink.md §8); a lockstep reply normally comes within
+#: ~0.1 ms, so the first yield falls after it.
 YIELD_EVERY_S = 0.0001
 
 

@@ -216,8 +216,8 @@ class Vehicle:
         """The current measurement on the control link (every step) and the ground stations (at GCS_RATE).
 
         AERO_MEAS, which the controller is waiting for, goes out alone and first; ATTITUDE and
-        ACTUATOR_OUTPUT_STATUS follow in a second datagram while the controller computes (measured:
-        about 10 % faster lockstep than one datagram with all three).
+        ACTUATOR_OUTPUT_STATUS follow in a second datagram while the controller computes (faster
+        lockstep than one datagram with all three: docs/mavlink.md §8).
         """
         m = self.measurement
         stamp = self.stamp
