@@ -174,7 +174,7 @@ def simulate(p: ParamSet, x0, volts_fn, duration: float, dt: float = 1e-3, tau_f
 
 # -- scalar fast path: one state as Python floats --------------------------------------------------
 # The closed loop advances one state at a time, where numpy's per-call overhead on 4-vectors costs
-# about 10x the arithmetic. These functions repeat the array formulas above operation for operation
+# many times the arithmetic (docs/performance.md §1.2). These functions repeat the array formulas above operation for operation
 # (same operands, same order, IEEE double throughout, sin/cos from the C library as numpy's), so
 # they give the same bits; tests/test_analytic.py checks them against the array code.
 
