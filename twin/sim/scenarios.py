@@ -36,7 +36,7 @@ import numpy as np
 import tomli_w
 
 from controllers.learning import LearningConfig
-from controllers.registry import CONTROLLERS
+from controllers.registry import CONTROLLERS, entry
 from twin.core.errors import UserError
 from twin.core.tomlfiles import flag, integer, number, read_document, table, text
 from twin.plants.base import Disturbance
@@ -108,7 +108,6 @@ class Scenario:
             For a name that is not a registered controller.
         """
         if name not in self.controller_configs:
-            from controllers.registry import entry
             entry(name)                       # the one sentence for an unknown controller
         return self.controller_configs[name]
 
