@@ -176,7 +176,7 @@ def run_job(job: Job) -> tuple[tuple, dict]:
         plant = make_batch_plant(job.plant, list(job.sets), control_period=sc.control_period,
                                  disturbance=sc.disturbance, realism=sc.realism)
         ctrl = make_batch_controller(job.controller, job.belief, sc.control_period, len(job.sets),
-                                     **{job.controller: sc.config_for(job.controller)})
+                                     sc.config_for(job.controller))
         try:
             res = run_batch(plant, ctrl, sc.reference, job.duration, initial_state=sc.initial_state)
         finally:

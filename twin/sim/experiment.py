@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, replace
 
-from controllers.registry import make_controller
+from controllers.registry import NAMES, make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
@@ -19,7 +19,8 @@ from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
 from twin.plants.sensors import Realism
 
-CONTROLLERS = ("learning", "pid", "lqr")
+#: The registered controllers, in order (what ``compare`` and ``reproduce`` run).
+CONTROLLERS = NAMES
 
 
 @dataclass
@@ -31,7 +32,7 @@ class RunResult:
 
 
 def controller_for(sc: Scenario, name: str, belief, control_period: float):
-    """The controller ``name`` configured by the scenario's ``[name]`` table (its known excitation added, if any)."""
+    """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
     controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
