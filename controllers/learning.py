@@ -37,10 +37,8 @@ The acceleration error ``e2_dot`` (the paper does not say how it is obtained):
     first-order low-pass, ``y[k] = y[k-1] + beta (raw[k] - y[k-1])``,
     ``beta = 1 - exp(-2 pi f_c dt)``, default ``f_c = 10 Hz`` (time constant 16 ms). Why 10 Hz:
     ``c`` only drives integrators whose rates are of order 1/s, so the lag of ``e2_dot`` costs
-    nothing measurable (Case I and Case III on the analytic plant with ideal sensors give the same
-    RMS error, within 0.3 %, at 10 and 50 Hz), while the differentiation noise that reaches ``c``
-    grows with ``f_c``: with the realistic sensors the noise-driven drift of ``k2`` is four times
-    smaller at 10 Hz than at 50 Hz. 10 Hz is still 30 times the desired error dynamics of Cases I
+    nothing measurable, while the differentiation noise that reaches ``c`` grows with ``f_c``
+    (docs/controllers.md §2 has the measured comparison of 10 and 50 Hz). 10 Hz is still 30 times the desired error dynamics of Cases I
     and II (double pole at 2 rad/s) and above Case III's fastest desired pole (34.5 rad/s, 5.5 Hz).
     On the first sample there is no previous rate, so ``e2_dot = 0`` there. This is what a real
     stand can do: it measures angles (and rates from them), not accelerations.

@@ -197,8 +197,8 @@ def dynamics_model(p: ParamSet, physics_dt: float = 1e-3) -> mujoco.MjModel:
     """models/aero.xml with ``p`` applied and the visual elements removed: what the plants step.
 
     Geoms, meshes, materials and sensors carry no dynamics in models/aero.xml (``contype =
-    conaffinity = 0``, ``mass = 0``, ``inertiafromgeom = false``); without them a step costs a
-    quarter less (RK4: 9.1 against 12.2 us, mostly the six sensors evaluated at every stage) and the
+    conaffinity = 0``, ``mass = 0``, ``inertiafromgeom = false``); without them a step is cheaper
+    (mostly the six sensors, evaluated at every RK4 stage; docs/performance.md §2) and the
     trajectory is the same bit for bit.
     """
     spec = load_spec(p, physics_dt)
