@@ -13,10 +13,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from conftest import no_gl
+from conftest import ROOT, no_gl
 from twin import analytic, params
 from twin.errors import UserError
-from twin.physics import (AxisMap, build_model, mass_matrix, model_path, model_xml, side_inertia,
+from twin.physics import (AxisMap, build_model, mass_matrix, model_files, model_spec, model_xml, side_inertia,
                           trim_volts)
 
 SETS = ("paper", "quanser", "estimated")
@@ -273,9 +273,14 @@ def test_scene_steps_one_second_of_random_controls_without_warnings(name):
     assert d.time == pytest.approx(1.0)
 
 
-def test_models_are_found():
-    assert model_path().name == "aero.xml" and model_path().is_file()
-    assert model_path(scene=True).is_file()
+def test_the_model_files_come_from_the_package():
+    """aero.xml and scene.xml are package data of twin.models (the checkout's models/), read as resources."""
+    files = model_files()
+    assert {"aero.xml", "scene.xml"} <= set(files)
+    assert files["aero.xml"] == (ROOT / "models" / "aero.xml").read_bytes()
+    assert model_spec("scene.xml").compile().ncam >= 4   # the include of aero.xml resolved from the package
+    with pytest.raises(FileNotFoundError, match="twin.models"):
+        model_spec("no-such.xml")
 
 
 FRAMING_CHECK = """

@@ -9,19 +9,19 @@ Axis order. MuJoCo's generalized coordinates are ``(yaw, pitch)`` (the yoke's hi
 the tree); the project's are ``(theta, psi) = (pitch, yaw)``. :class:`AxisMap` is the one place that
 maps between them; nothing else in the project indexes ``qpos`` or ``qvel``.
 
-Where models/ is found. Repository-relative (``twin/../models``), which is right for a checkout and
-an editable install. If that is absent, package data ``twin/models/*.xml`` is used (pyproject.toml
-already lists it), which a non-editable install has once the build copies ``models/*.xml`` there;
-the build does not do that yet. :func:`models_dir` says which one it uses.
+Where the model files are. The checkout's top-level ``models/`` is the package ``twin.models``
+(setup.py maps the directory; an editable install maps it the same way), so a checkout, an editable
+install, a wheel and an sdist all read it through :mod:`importlib.resources`, never through a path
+built from this file. :func:`model_spec` hands MuJoCo the text of the file and of every other MJCF
+file of the package as its includes (scene.xml includes aero.xml), so no file path is needed at all.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from importlib import resources
-from pathlib import Path
-
 import mujoco
 import numpy as np
 
@@ -47,29 +47,36 @@ class MujocoWarningError(RuntimeError):
 
 
 # -- where the model files are -------------------------------------------------------------------
-def models_dir() -> Path:
-    """Directory holding aero.xml and scene.xml.
+#: The package holding aero.xml and scene.xml: the checkout's models/ (setup.py, docs/packaging.md).
+MODELS_PACKAGE = "twin.models"
 
-    The repository's ``models/`` next to the ``twin`` package if present, else package data
-    ``twin/models/`` of an installed distribution.
+
+@functools.lru_cache(maxsize=1)
+def _model_sources() -> tuple[tuple[str, bytes], ...]:
+    root = resources.files(MODELS_PACKAGE)
+    return tuple(sorted((f.name, f.read_bytes()) for f in root.iterdir() if f.is_file() and f.name.endswith(".xml")))
+
+
+def model_files() -> dict[str, bytes]:
+    """The MJCF files of the models package by name (``aero.xml``, ``scene.xml``, ...), as bytes.
+
+    Read once per process through :mod:`importlib.resources` from the package ``twin.models``.
+    """
+    return dict(_model_sources())
+
+
+def model_spec(name: str = "aero.xml") -> mujoco.MjSpec:
+    """A fresh spec of one MJCF file of the models package, its ``<include>`` files taken from the package.
 
     Raises
     ------
     FileNotFoundError
-        If neither holds ``aero.xml`` (an installation fault, not a user error).
+        If the package has no such file (an installation fault, not a user error).
     """
-    repo = Path(__file__).resolve().parent.parent / "models"
-    if (repo / "aero.xml").is_file():
-        return repo
-    packaged = Path(str(resources.files("twin").joinpath("models")))
-    if (packaged / "aero.xml").is_file():
-        return packaged
-    raise FileNotFoundError(f"aero.xml is neither in {repo} nor in the installed package ({packaged}).")
-
-
-def model_path(scene: bool = False) -> Path:
-    """Path of ``aero.xml`` or, with ``scene=True``, ``scene.xml``."""
-    return models_dir() / ("scene.xml" if scene else "aero.xml")
+    files = model_files()
+    if name not in files:
+        raise FileNotFoundError(f"{name} is not in the package {MODELS_PACKAGE} (it holds {', '.join(files) or 'nothing'}).")
+    return mujoco.MjSpec.from_string(files[name].decode(), include=files)
 
 
 # -- what a parameter set means for the model ----------------------------------------------------
@@ -173,7 +180,7 @@ def _set_linear(joint, attribute: str, value: float) -> None:
 
 def load_spec(p: ParamSet, physics_dt: float = 1e-3, scene: bool = False) -> mujoco.MjSpec:
     """A spec of aero.xml (or scene.xml) with ``p`` applied, not yet compiled."""
-    spec = mujoco.MjSpec.from_file(str(model_path(scene)))
+    spec = model_spec("scene.xml" if scene else "aero.xml")
     apply_params(spec, p, physics_dt)
     return spec
 

@@ -6,11 +6,18 @@ calls the very MuJoCo the Python bindings use (the dynamic loader finds the libr
 loaded by its soname). ``scripts/setup`` builds it once (``python -m twin.kernel build``); a
 missing compiler makes the loop fall back to Python, never fail.
 
-The library is cached under ``twin/kernel/_build/`` (or ``$AERO_TWIN_KERNEL_CACHE``, or
-``~/.cache/aero-twin`` when the package directory is read-only), named by a hash of the source,
-the flags, the compiler and the MuJoCo version, so a change of any of them rebuilds it. It is
-written to a temporary name and renamed into place, so processes building at once (a sweep's
-workers) never load a half-written file.
+The library is cached per user, in ``$XDG_CACHE_HOME/aero-twin/kernel`` (``~/.cache/aero-twin/kernel``;
+``$AERO_TWIN_KERNEL_CACHE`` overrides it), never inside the installed package, which may be
+read-only or shared; a checkout, an editable install and a wheel behave alike, and one line on
+stderr says when it compiles. The name is a hash of the source, the flags, the compiler and the
+MuJoCo version, so a change of any of them rebuilds it. It is written to a temporary name and
+renamed into place, so processes building at once (a sweep's workers) never load a half-written
+file. The source is package data read through :mod:`importlib.resources`.
+
+Why on first use rather than when the wheel is built: the kernel reads MuJoCo's ``mjModel`` and
+``mjData`` structures, whose layout changes between MuJoCo releases, so a library compiled at
+wheel-build time would only be right for the one MuJoCo the build resolved and would force an
+exact ``mujoco==`` pin on every installation (docs/packaging.md).
 
 Flags: ``-O2`` without ``-ffast-math`` and with ``-ffp-contract=off``: the kernel must round as the
 Python reference does, and a fused multiply-add or a reassociation would change the last bits.
@@ -23,11 +30,13 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
+from importlib import resources
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-SOURCE = HERE / "closed_loop.c"
+#: The kernel's C source, package data of this package.
+SOURCE = resources.files(__package__).joinpath("closed_loop.c")
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror")
 #: The ABI the Python side was written for (``AERO_KERNEL_ABI`` in the source).
 ABI = 2
@@ -57,11 +66,13 @@ def compiler() -> str | None:
     return shutil.which("cc") or shutil.which("gcc")
 
 
-def _cache_dirs() -> list[Path]:
+def cache_dir() -> Path:
+    """The per-user directory of compiled kernels: ``$AERO_TWIN_KERNEL_CACHE``, else
+    ``$XDG_CACHE_HOME/aero-twin/kernel`` (``~/.cache/aero-twin/kernel``)."""
     env = os.environ.get("AERO_TWIN_KERNEL_CACHE")
     if env:
-        return [Path(env)]
-    return [HERE / "_build", Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "aero-twin"]
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "aero-twin" / "kernel"
 
 
 def library_path() -> Path:
@@ -72,19 +83,7 @@ def library_path() -> Path:
     for part in (SOURCE.read_bytes(), " ".join(CFLAGS).encode(), cc.encode(), mujoco.__version__.encode()):
         h.update(part)
         h.update(b"\0")
-    name = f"closed_loop-{h.hexdigest()[:16]}.so"
-    dirs = _cache_dirs()
-    for d in dirs:
-        if (d / name).is_file():
-            return d / name
-    for d in dirs:
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(d, os.W_OK):
-            return d / name
-    return dirs[0] / name
+    return cache_dir() / f"closed_loop-{h.hexdigest()[:16]}.so"
 
 
 def build(force: bool = False) -> Path:
@@ -108,11 +107,15 @@ def build(force: bool = False) -> Path:
         os.close(fd)
     except OSError as exc:
         raise KernelUnavailable(f"cannot write the compiled loop to {out.parent}: {exc.strerror or exc}.") from exc
-    cmd = [cc, *CFLAGS, f"-I{include}", str(SOURCE), "-o", tmp, f"-L{libdir}", f"-l:{libname}",
-           f"-Wl,-rpath,{libdir}", "-lm"]
+    import mujoco
+    print(f"aero-twin: compiling the compiled loop for MuJoCo {mujoco.__version__} with {cc} into {out.parent} "
+          f"(once; later runs load it from there).", file=sys.stderr, flush=True)
     try:
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True)
+            with resources.as_file(SOURCE) as source:
+                cmd = [cc, *CFLAGS, f"-I{include}", str(source), "-o", tmp, f"-L{libdir}", f"-l:{libname}",
+                       f"-Wl,-rpath,{libdir}", "-lm"]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
         except OSError as exc:
             raise KernelUnavailable(f"cannot run the C compiler {cc}: {exc.strerror or exc}.") from exc
         if proc.returncode != 0:
