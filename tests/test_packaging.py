@@ -10,23 +10,62 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
 import tarfile
+import tomllib
 import zipfile
+from importlib import metadata
 from pathlib import Path
 
 import pytest
+from packaging.requirements import Requirement
 
 import twin
 from conftest import ROOT, no_gl
 
-pytestmark = pytest.mark.slow
-
 #: What a checkout may hold that is not source: left out of the copy the distributions are built from.
 NOT_SOURCE = (".git", ".venv", "out", "build", "dist", "*.egg-info", "__pycache__", "_build", ".pytest_cache",
               "*.so", "*.pyc", "MUJOCO_LOG.TXT")
+
+
+def _norm(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _lock() -> dict[str, str]:
+    """constraints.txt as {normalized name: pinned version}."""
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, version = line.split("==")
+            pins[_norm(name)] = version
+    return pins
+
+
+def test_the_lock_pins_every_requirement_within_its_bounds():
+    """Every dependency and every extra's requirement is pinned in constraints.txt, inside pyproject's bounds:
+    a dependency or an extra added without running scripts/lock fails here."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    reqs = [Requirement(r) for r in project["dependencies"]]
+    reqs += [Requirement(r) for extra in project.get("optional-dependencies", {}).values() for r in extra]
+    pins = _lock()
+    unpinned = sorted({r.name for r in reqs if _norm(r.name) not in pins})
+    assert not unpinned, f"not in constraints.txt (run scripts/lock): {unpinned}"
+    outside = [f"{r} (locked {pins[_norm(r.name)]})" for r in reqs if pins[_norm(r.name)] not in r.specifier]
+    assert not outside, f"locked outside pyproject.toml's bounds (run scripts/lock --upgrade-package NAME): {outside}"
+
+
+def test_this_environment_has_the_locked_versions():
+    """scripts/setup installed the lock: every locked package present here is at its locked version."""
+    pins = _lock()
+    installed = {_norm(d.metadata["Name"]): d.version for d in metadata.distributions()}
+    differ = {n: (installed[n], v) for n, v in pins.items() if n in installed and installed[n] != v}
+    assert not differ, f"installed vs locked (run scripts/setup): {differ}"
+    assert {"mujoco", "numpy", "mcap", "pymavlink", "matplotlib"} <= set(installed)
 
 
 def _run(cmd, *, cwd, env=None, timeout=600):
@@ -71,6 +110,7 @@ def venv(dists, tmp_path_factory):
     return v
 
 
+@pytest.mark.slow
 def test_the_distributions_hold_every_file_read_at_run_time(dists):
     sdist, wheel = dists
     assert wheel.name == f"aero_twin-{twin.__version__}-py3-none-any.whl"
@@ -89,6 +129,7 @@ def test_the_distributions_hold_every_file_read_at_run_time(dists):
             "tests/test_packaging.py"} <= members
 
 
+@pytest.mark.slow
 def test_the_installed_wheel_runs_from_any_directory(venv, tmp_path):
     """run, snapshot and validate from a temporary directory, with nothing of the checkout on the path."""
     bin_ = venv / "bin"
