@@ -69,18 +69,22 @@ def realism_meta(realism: Realism) -> dict:
             "noise_std_rad": realism.noise_std_rad, "seed": realism.seed, "rotor_tau_s": realism.rotor_tau_s}
 
 
-def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief) -> dict:
-    """Metadata every recording of a run carries (JSON-ready)."""
+def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief, params_name: str | None = None) -> dict:
+    """Metadata every recording of a run carries (JSON-ready).
+
+    ``true_params`` is None when no parameter set describes the plant (the real stand); ``params_name``
+    is then what the record names instead.
+    """
     meta = summary_meta(sc)
     meta.update({
         "controller": controller.name,
         "plant": plant_kind,
-        "params": true_params.name,
-        "params_values": true_params.values(),
+        "params": true_params.name if true_params is not None else params_name,
+        "params_values": true_params.values() if true_params is not None else None,
         "controller_params": belief.name,
         "controller_params_values": belief.values(),
         "controller_config": controller.config_dict(),
-        "v_max": true_params.v_max,
+        "v_max": true_params.v_max if true_params is not None else None,
         "aero_twin_version": __version__,
     })
     if controller.name == "learning":

@@ -51,7 +51,8 @@ def tracking_figure(recs: dict[str, Recording], path: Path, title: str) -> Path:
         for name, rec in recs.items():
             y = rec["meas_" + ch] if np.isnan(rec[ch][0]) else rec[ch]
             ax.plot(rec.t, deg(y), **_style(name))
-        ax.plot(first.t, deg(first[ref]), **STYLE["desired"])
+        if ref in first:                    # a vehicle's own log has no reference
+            ax.plot(first.t, deg(first[ref]), **STYLE["desired"])
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)

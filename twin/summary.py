@@ -74,6 +74,47 @@ def summarize(rec: Recording, wall_time_s: float | None = None) -> dict:
         out["final_disturbance_estimate"] = {"pitch": _f(ctrl["dhat_p"][-1]), "yaw": _f(ctrl["dhat_y"][-1])}
     if "stability_margin" in meta:
         out["stability_margin"] = meta["stability_margin"]
+    if "vehicle" in meta:
+        out["vehicle"] = meta["vehicle"]     # a fly run: what the vehicle said it is
+    return out
+
+
+#: Metadata keys of a vehicle's own log copied into its summary.
+VEHICLE_META_KEYS = ("source", "plant", "params", "vehicle_mode", "control_rate_hz", "simulated", "v_max")
+
+
+def is_vehicle_log(rec: Recording) -> bool:
+    """True for the log an ``aero-twin vehicle`` writes (its steps have no reference or error)."""
+    return rec.meta.get("source") == "aero-twin vehicle" or ("err_theta" not in rec and "link.armed" in rec)
+
+
+def summarize_vehicle(rec: Recording, counters: dict | None = None) -> dict:
+    """The summary of a vehicle's own log: what it applied and measured (it knows no reference).
+
+    Returns
+    -------
+    dict
+        ``steps``, ``armed_steps``, ``max_abs_angle_deg`` (the true angles where the plant is
+        simulated, else the measured ones), ``max_abs_voltage`` (applied, V), ``failsafes`` (the
+        FAILSAFE events' texts) and the counters the vehicle stored when it stopped (``counters``).
+    """
+    meta = rec.meta
+    out = {k: meta.get(k) for k in VEHICLE_META_KEYS}
+    n = rec.data.shape[0]
+    out["steps"] = int(n)
+    if n:
+        out["armed_steps"] = int(np.sum(rec["link.armed"] == 1.0))
+
+        def angle(ch):
+            y = rec[ch]
+            y = rec["meas_" + ch] if np.all(np.isnan(y)) else y
+            return _f(deg(float(np.nanmax(np.abs(y))))) if np.any(np.isfinite(y)) else None
+        out["max_abs_angle_deg"] = {"pitch": angle("theta"), "yaw": angle("psi")}
+        v = np.stack([rec["v_p"], rec["v_y"]], axis=1)
+        out["max_abs_voltage"] = _axes(lambda i: _f(np.max(np.abs(v[:, i]))))
+    out["failsafes"] = [text for _, _, text in rec.events if text.startswith("FAILSAFE")]
+    if counters:
+        out["counters"] = counters
     return out
 
 

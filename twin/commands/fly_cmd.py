@@ -43,6 +43,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of a simulated vehicle's sensor noise")
     p.add_argument("--realistic-sensors", action="store_true",
                    help="encoder quantization and differentiated rates on a simulated vehicle")
+    p.add_argument("--accept-vehicle-params", action="store_true",
+                   help="fly a simulated vehicle whose parameter set differs from the scenario's (refused "
+                        "otherwise) and label the result with the vehicle's set")
     p.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (as the vehicle's)")
     p.add_argument("--no-log", action="store_true", help="do not write DIR/run.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress display")
@@ -79,7 +82,8 @@ def main(args) -> int:
         res = fly_scenario(sc, args.controller, args.connect, controller_params=args.controller_params,
                            duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, key=key,
-                           recorders=_recorders(args, out), progress=bar.update, log=log)
+                           recorders=_recorders(args, out), progress=bar.update, log=log,
+                           accept_vehicle_params=args.accept_vehicle_params)
     except VehicleStopped as exc:
         res = getattr(exc, "result", None)
         if res is None:
@@ -102,7 +106,9 @@ def main(args) -> int:
     if "rms_error_deg" in s:
         link = s["link"]
         rt = link.get("round_trip")
-        print(f"{sc.name} {args.controller} over MAVLink ({link['mode']}): RMS error (2nd half) pitch "
+        v = s.get("vehicle") or {}
+        print(f"{sc.name} {args.controller} over MAVLink ({link['mode']}) on {v.get('backend', 'a vehicle')} "
+              f"with {s.get('params')}: RMS error (2nd half) pitch "
               f"{s['rms_error_deg']['pitch']:.4f} deg, yaw {s['rms_error_deg']['yaw']:.4f} deg; "
               f"{s['steps']} steps in {s['wall_time_s'] or float('nan'):.2f} s wall"
               + (f"; round trip p50 {rt['p50_ms']:.3f} ms, p99 {rt['p99_ms']:.3f} ms" if rt else "")

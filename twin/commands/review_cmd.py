@@ -29,8 +29,14 @@ def main(args) -> int:
     s = result.summary
     rms = s.get("rms_error_deg") or {}
     fmt = lambda v: "n/a" if v is None else f"{v:.4f}"  # noqa: E731
-    print(f"{args.file}: {s.get('steps', 0)} steps; RMS error (2nd half) pitch {fmt(rms.get('pitch'))} deg, "
-          f"yaw {fmt(rms.get('yaw'))} deg")
+    if s.get("source") == "aero-twin vehicle":
+        ang = s.get("max_abs_angle_deg") or {}
+        print(f"{args.file}: a vehicle's log ({s.get('plant')}, {s.get('params') or 'no parameter set'}): "
+              f"{s.get('steps', 0)} steps, {s.get('armed_steps', 0)} armed; max |angle| pitch "
+              f"{fmt(ang.get('pitch'))} deg, yaw {fmt(ang.get('yaw'))} deg; {len(s['failsafes'])} failsafe(s)")
+    else:
+        print(f"{args.file}: {s.get('steps', 0)} steps; RMS error (2nd half) pitch {fmt(rms.get('pitch'))} deg, "
+              f"yaw {fmt(rms.get('yaw'))} deg")
     if result.stored_summary is not None:
         same = "equals" if result.matches_stored else "DIFFERS from"
         print(f"the recomputed summary {same} the one the run stored in the log")

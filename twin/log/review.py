@@ -55,22 +55,32 @@ def review_log(path, out_dir) -> ReviewResult:
         If the log cannot be read (missing, not MCAP, cut short, not an aero-twin recording).
     """
     from twin.plots import paper_figures
-    from twin.summary import summarize, write_summary
+    from twin.summary import is_vehicle_log, summarize, summarize_vehicle, write_summary
 
     contents = read_log(path)
     rec = contents.recording
-    wall, completed = run_facts(contents)
-    rec.meta.setdefault("completed", completed)
-    summary = summarize(rec, wall_time_s=wall)
+    stored = contents.end.get("summary")
+    stored = stored if isinstance(stored, dict) else None
+    vehicle = is_vehicle_log(rec)
+    if vehicle:
+        # the vehicle's side of a session: no reference, no controller; what it stored at its end
+        # are its counters, not a run's summary, so there is nothing to compare with
+        summary = summarize_vehicle(rec, counters=stored)
+        stored = None
+    else:
+        wall, completed = run_facts(contents)
+        rec.meta.setdefault("completed", completed)
+        summary = summarize(rec, wall_time_s=wall)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
     write_summary(summary, summary_path)
     meta = rec.meta
-    title = f"{meta.get('scenario', Path(path).stem)}, {meta.get('controller', 'run')} ({meta.get('plant', 'log')})"
+    if vehicle:
+        title = f"{Path(path).stem}: vehicle {meta.get('plant', '')} ({meta.get('params') or 'no parameter set'})"
+    else:
+        title = f"{meta.get('scenario', Path(path).stem)}, {meta.get('controller', 'run')} ({meta.get('plant', 'log')})"
     figures = list(paper_figures(rec, out, title).values()) if rec.data.shape[0] else []
-    stored = contents.end.get("summary")
-    stored = stored if isinstance(stored, dict) else None
     return ReviewResult(summary, summary_path, figures, out, stored,
                         None if stored is None else _same(summary, stored))
 

@@ -21,6 +21,7 @@ from twin.mavlink import protocol as P
 from twin.mavlink.links import open_channel
 from twin.mavlink.params import f32
 from twin.mavlink.remote_plant import SKIP_IDS, RemotePlant, VehicleStopped
+from twin.mavlink.settings import VehicleIdentity, read_identity
 from twin.mavlink.tunables import controller_table
 from twin.recording import MemoryRecorder
 from twin.scenarios import Scenario
@@ -48,6 +49,36 @@ def vehicle_settings(sc: Scenario, realism: Realism, accel: bool = True) -> dict
         "REAL_NOISE": realism.noise_std_rad, "REAL_SEED": float(realism.seed),
         "REAL_ROTOR_TAU": realism.rotor_tau_s,
     }
+
+
+def vehicle_params_check(ident: VehicleIdentity, wanted, sc: Scenario, connect: str, accept: bool):
+    """The parameter set a run on vehicle ``ident`` is labelled with, or a refusal.
+
+    Returns the scenario's set ``wanted`` when the vehicle simulates its values, the vehicle's own set
+    when ``accept`` lets a different one fly (with a warning), None for the real stand.
+
+    Raises
+    ------
+    UserError
+        A simulated vehicle with another set, or a vehicle that does not say what it is, without ``accept``.
+    """
+    if ident.simulated:
+        if ident.same_params(wanted):
+            return wanted
+        if not accept:
+            raise UserError(f"the vehicle on {connect} simulates the parameter set '{ident.params_name}' but "
+                            f"scenario '{sc.name}' uses '{wanted.name}'; start the vehicle with --params "
+                            f"{sc.params}, or give --accept-vehicle-params to fly the vehicle's set and label "
+                            "the result with it.")
+        warnings.warn(f"flying the vehicle's parameter set '{ident.params_name}' instead of '{wanted.name}' "
+                      f"(scenario '{sc.name}'), as --accept-vehicle-params allows; the record names the "
+                      "vehicle's.", stacklevel=3)
+        return ident.params
+    if ident.kind == "unknown" and not accept:
+        raise UserError(f"the vehicle on {connect} does not say what plant it is (no PLANT_KIND parameter: an "
+                        "older aero-twin?); give --accept-vehicle-params to fly it with the plant recorded as "
+                        "'unknown'.")
+    return None
 
 
 class LinkTimingRecorder:
@@ -86,21 +117,27 @@ class FlyResult(RunResult):
 def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
-                 connect_timeout_s: float = 5.0) -> FlyResult:
+                 connect_timeout_s: float = 5.0, accept_vehicle_params: bool = False) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
+
+    The vehicle says what it is (:func:`twin.mavlink.settings.read_identity`): the record names the
+    plant's parameter set the vehicle reports (or "the real stand"), never the scenario's unchecked.
+    A simulated vehicle whose set differs from the scenario's is refused unless
+    ``accept_vehicle_params``; then the run goes ahead and its record names the vehicle's set.
 
     Raises
     ------
     UserError
-        No vehicle on the link, a control rate that differs from the scenario's, a vehicle that
-        refuses the scenario's settings.
+        No vehicle on the link, a control rate that differs from the scenario's, a simulated vehicle
+        with another parameter set (without ``accept_vehicle_params``), a vehicle that refuses the
+        scenario's settings.
     VehicleStopped, KeyboardInterrupt
         The vehicle disarmed or went silent, or the run was interrupted (SIGINT, SIGTERM); the vehicle
         has been disarmed and the partial result is in ``exc.result``.
     """
     log = log or (lambda level, text: None)
     belief = paramsets.load(controller_params or sc.controller_params)
-    true_params = paramsets.load(sc.params)
+    wanted = paramsets.load(sc.params)
     controller = controller_for(sc, controller_name, belief, sc.control_period)
     channel = open_channel(connect, "control", *P.CONTROLLER_ID, key=key, skip_ids=SKIP_IDS)
     try:
@@ -110,6 +147,8 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
             raise UserError(f"the vehicle runs at {1 / plant.control_period:g} Hz but scenario '{sc.name}' at "
                             f"{sc.control_rate_hz:g} Hz; start the vehicle with --rate {sc.control_rate_hz:g}.")
         plant.control_period = sc.control_period     # the same double as the in-process run
+        ident = read_identity(plant.vehicle_params)
+        true_params = vehicle_params_check(ident, wanted, sc, connect, accept_vehicle_params)
         realism = effective_realism(sc, realistic, seed)
         simulated = "DIST_KIND" in plant.vehicle_params
         if simulated:
@@ -125,12 +164,19 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
         elif sc.disturbance.active or not realism.ideal:
             warnings.warn("the vehicle is real hardware: the scenario's disturbance and sensor realism are not "
                           "imposed (the stand has its own).", stacklevel=2)
-        meta = run_meta(sc, controller, "mavlink", true_params, belief)
+        meta = run_meta(sc, controller, "mavlink", true_params, belief, params_name=ident.params_name)
+        imposed = simulated           # the scenario's disturbance and realism are set (and echoed) only there
         meta.update({
             "v_max": plant.v_max, "vehicle_link": connect, "vehicle_mode": plant.mode,
             "vehicle_simulated": simulated,
-            "realism": realism_meta(realism),
+            "realism": realism_meta(realism) if imposed else None,
         })
+        if not imposed:
+            meta["disturbance"] = None
+        meta["vehicle"] = {"backend": ident.kind, "simulated": simulated, "params": meta["params"],
+                           "params_values": meta["params_values"], "mode": plant.mode, "link": connect,
+                           "realism": meta["realism"] if imposed else "the stand's own sensors",
+                           "disturbance": meta["disturbance"] if imposed else "none imposed"}
         for r in recorders:
             if hasattr(r, "writes_in_loop"):
                 # a lockstep loop waits on the vehicle anyway and writes its own log chunks (faster,

@@ -5,21 +5,133 @@ mode, and the ground-station telemetry rate. A simulated vehicle adds the distur
 from the next step), the sensor realism (in force from the next reset, which rebuilds the plant) and
 whether AERO_MEAS carries the true acceleration (``fly`` sets it from its controller).
 Each parameter reads and writes the :class:`~twin.mavlink.vehicle.Vehicle` it belongs to.
+
+Every vehicle also says what it is, in read-only parameters (its *identity*, docs/mavlink.md §5):
+``PLANT_KIND`` (a code of :data:`PLANT_KINDS`), and on a simulated vehicle ``PLANT_SET`` (0 a set
+of its own, ``i`` the built-in set ``twin.params.BUILTIN[i - 1]``) and every value of its parameter
+set as ``PLANT_<FIELD>``. :func:`read_identity` turns what a controller read back into a
+:class:`VehicleIdentity`, so ``fly`` records what it flew, not what it asked for.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
-from twin.mavlink.params import Param, ParamTable
+from twin import params as paramsets
+from twin.mavlink.params import Param, ParamTable, f32
+
+#: ``PLANT_KIND`` codes: 0 the real stand (a Quanser card), 1 the MuJoCo twin, 2 the analytic model.
+PLANT_KINDS = ("hardware", "mujoco", "analytic")
+#: What a record names as the plant's parameter set when the plant is the real stand.
+REAL_STAND = "the real stand"
+#: The name of a simulated vehicle's set that is not a built-in one (a file on the vehicle's side).
+OWN_SET = "the vehicle's own set"
+
+
+def identity_name(field: str) -> str:
+    """The read-only parameter carrying parameter ``field`` of the plant's set (``Jp`` -> ``PLANT_JP``)."""
+    return "PLANT_" + field.upper()
 
 
 def vehicle_table(v) -> ParamTable:
     """The parameter table of vehicle ``v`` (a :class:`~twin.mavlink.vehicle.Vehicle`)."""
-    params = _common(v)
+    params = _common(v) + _identity(v)
     if v.simulated:
         params += _simulation(v)
     return ParamTable(params)
+
+
+def set_code(p) -> int:
+    """``PLANT_SET`` of parameter set ``p``: ``i + 1`` if it is the built-in ``BUILTIN[i]`` unchanged, else 0."""
+    for i, name in enumerate(paramsets.BUILTIN):
+        if p.name == name and p.values() == paramsets.load(name).values():
+            return i + 1
+    return 0
+
+
+def _identity(v) -> list[Param]:
+    kind = getattr(v.plant, "name", None) if v.simulated else "hardware"
+    code = float(PLANT_KINDS.index(kind)) if kind in PLANT_KINDS else -1.0
+    out = [Param("PLANT_KIND", code, code, "what the plant is: 0 the real stand, 1 MuJoCo twin, 2 analytic model "
+                 "(read-only)", lambda: code)]
+    truth = getattr(v.plant, "params", None) if v.simulated else None
+    if truth is None:
+        return out
+    sc = float(set_code(truth))
+    out.append(Param("PLANT_SET", sc, sc, "the plant's parameter set: 0 its own, i the i-th of "
+                     f"{', '.join(paramsets.BUILTIN)} (read-only)", lambda: sc))
+    for k in paramsets.FIELDS:
+        x = float(getattr(truth, k))
+        out.append(Param(identity_name(k), x, x, f"the plant's {k}, {paramsets.UNITS[k]} (read-only)",
+                         lambda x=x: x))
+    return out
+
+
+@dataclass(frozen=True)
+class VehicleIdentity:
+    """What a vehicle says it is (from its read-only ``PLANT_*`` parameters).
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`PLANT_KINDS`, or ``unknown`` for a vehicle that does not say.
+    params : ParamSet or None
+        The simulated plant's parameter set: the built-in one when ``PLANT_SET`` names it and the
+        values agree (to float32), else a set rebuilt from the float32 values, named :data:`OWN_SET`;
+        None for the real stand or an unknown vehicle.
+    """
+
+    kind: str
+    params: object = None
+
+    @property
+    def simulated(self) -> bool:
+        return self.kind in ("mujoco", "analytic")
+
+    @property
+    def params_name(self) -> str:
+        """The name a record gives the plant's parameters."""
+        if self.params is not None:
+            return self.params.name
+        return REAL_STAND if self.kind == "hardware" else "unknown"
+
+    def same_params(self, p) -> bool:
+        """True when the vehicle's set has the values of ``p`` (compared as the float32 the wire carries)."""
+        return self.params is not None and all(f32(getattr(self.params, k)) == f32(getattr(p, k))
+                                               for k in paramsets.FIELDS)
+
+    def meta(self) -> dict:
+        """JSON-ready, for a run's metadata and summary."""
+        return {"backend": self.kind, "simulated": self.simulated, "params": self.params_name,
+                "params_values": None if self.params is None else self.params.values()}
+
+
+def identity_of(v) -> VehicleIdentity:
+    """The identity of vehicle ``v`` itself (exact values), for its own log."""
+    if not v.simulated:
+        return VehicleIdentity("hardware")
+    kind = getattr(v.plant, "name", None)
+    return VehicleIdentity(kind if kind in PLANT_KINDS else "unknown", getattr(v.plant, "params", None))
+
+
+def read_identity(values: dict[str, float]) -> VehicleIdentity:
+    """The identity in a vehicle's parameter list ``values`` (name -> float, as read over MAVLink)."""
+    code = values.get("PLANT_KIND")
+    if code is None or not float(code).is_integer() or not 0 <= int(code) < len(PLANT_KINDS):
+        return VehicleIdentity("unknown")
+    kind = PLANT_KINDS[int(code)]
+    names = [identity_name(k) for k in paramsets.FIELDS]
+    if kind == "hardware" or any(n not in values for n in names):
+        return VehicleIdentity(kind)
+    got = {k: float(values[identity_name(k)]) for k in paramsets.FIELDS}
+    sc = int(values.get("PLANT_SET", 0))
+    if 1 <= sc <= len(paramsets.BUILTIN):
+        builtin = paramsets.load(paramsets.BUILTIN[sc - 1])
+        if all(f32(getattr(builtin, k)) == got[k] for k in paramsets.FIELDS):
+            return VehicleIdentity(kind, builtin)
+    own = paramsets.from_dict({"name": OWN_SET, "description": "read from the vehicle's PLANT_* parameters "
+                               "(float32)", "values": got}, where="the vehicle's PLANT_* parameters", name=OWN_SET)
+    return VehicleIdentity(kind, own)
 
 
 def _common(v) -> list[Param]:
