@@ -15,7 +15,7 @@ from twin.experiment import run_scenario
 from twin.mavlink.fly import fly_scenario
 
 #: What may differ between a fly run and an in-process run: how long it took, where it ran, the link.
-NOT_FIGURES = {"wall_time_s", "plant", "link"}
+NOT_FIGURES = {"wall_time_s", "plant", "link", "vehicle"}
 TOLERANCE = 1e-6
 
 
@@ -126,3 +126,77 @@ def test_fly_gives_the_true_acceleration_to_a_controller_that_reads_it():
             fly = fly_scenario(sc, "learning", url, duration=0.5)
             run = run_scenario(sc, "learning", "mujoco", duration=0.5)
             assert_same_figures(fly.summary, run.summary)
+
+
+def test_fly_refuses_a_vehicle_with_another_parameter_set_and_labels_an_accepted_one_truthfully(tmp_path):
+    """Issue 14 item 1: a 'paper' vehicle flown with case3 (whose set is 'quanser')."""
+    from twin import params as paramsets
+    from twin.log import read_recording
+
+    with lockstep_vehicle(params="paper") as url:
+        refused = subprocess.run([sys.executable, "-m", "twin", "fly", "--connect", url, "--scenario", "case3",
+                                  "--duration", "0.5", "--quiet", "--out", str(tmp_path / "refused")],
+                                 capture_output=True, text=True, timeout=120)
+        accepted = subprocess.run([sys.executable, "-m", "twin", "fly", "--connect", url, "--scenario", "case3",
+                                   "--duration", "0.5", "--quiet", "--accept-vehicle-params",
+                                   "--out", str(tmp_path / "accepted")], capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    errors = [ln for ln in refused.stderr.splitlines() if ln.startswith("aero-twin: error:")]
+    assert len(errors) == 1 and "'paper'" in errors[0] and "'quanser'" in errors[0], refused.stderr
+    assert "--accept-vehicle-params" in errors[0]
+    assert not (tmp_path / "refused" / "summary.json").exists() and not (tmp_path / "refused" / "run.mcap").exists()
+
+    assert accepted.returncode == 0, accepted.stderr
+    assert "instead of 'quanser'" in accepted.stderr        # it says so, and the record names what flew
+    s = json.loads((tmp_path / "accepted" / "summary.json").read_text())
+    paper = paramsets.load("paper").values()
+    assert s["params"] == "paper" and s["vehicle"]["params"] == "paper" and s["vehicle"]["backend"] == "mujoco"
+    assert s["vehicle"]["params_values"] == paper
+    meta = read_recording(tmp_path / "accepted" / "run.mcap").meta
+    assert meta["params"] == "paper" and meta["params_values"] == paper
+    # and what it says is what ran: the figures of run --params paper, not those of case3's own set
+    sc = scenarios.load("case3")
+    as_labelled = run_scenario(sc, "learning", "mujoco", params="paper", duration=0.5)
+    assert_same_figures(s, json.loads(json.dumps(as_labelled.summary)))
+    as_asked = run_scenario(sc, "learning", "mujoco", duration=0.5)
+    assert not math.isclose(s["rms_error_deg"]["pitch"], as_asked.summary["rms_error_deg"]["pitch"], rel_tol=1e-3)
+
+
+def test_the_vehicle_says_what_it_is_in_read_only_parameters(tmp_path):
+    """PLANT_KIND / PLANT_SET / PLANT_<FIELD> read back into the set the plant has, for a built-in set, a
+    user's file and the real stand (the Quanser backend on a fake HIL card)."""
+    from twin import params as paramsets
+    from twin.hardware.fake_hil import FakeHIL
+    from twin.hardware.quanser import QuanserConfig, QuanserPlant
+    from twin.mavlink import protocol as P
+    from twin.mavlink.links import open_channel
+    from twin.mavlink.settings import OWN_SET, REAL_STAND, read_identity
+    from twin.mavlink.vehicle import Vehicle
+    from twin.plants import make_plant
+
+    mine = paramsets.load("quanser").replace(Jp=0.0301)
+    mine_file = tmp_path / "mine.toml"
+    paramsets.save(mine, mine_file)
+    cases = [("quanser", "analytic"), (str(mine_file), "mujoco")]
+    for name, kind in cases:
+        truth = paramsets.load(name)
+        control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
+        try:
+            v = Vehicle(lambda d, r: make_plant(kind, truth, disturbance=d, realism=r), control, [])
+            ident = read_identity(v.table.values())           # what a controller reads over the wire
+            for p_name in [n for n in v.table.names() if n.startswith("PLANT_")]:
+                assert not v.table.set(p_name, 1.0)[0]        # read-only
+        finally:
+            control.close()
+        assert ident.kind == kind and ident.simulated
+        assert ident.same_params(truth) and not ident.same_params(paramsets.load("paper"))
+        assert ident.params_name == ("quanser" if name == "quanser" else OWN_SET)
+    control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
+    try:
+        hw = QuanserPlant(FakeHIL(), QuanserConfig(), control_period=1e-3)
+        v = Vehicle(lambda d, r: hw, control, [], mode="realtime", simulated=False)
+        ident = read_identity(v.table.values())
+    finally:
+        control.close()
+        hw.close()
+    assert ident.kind == "hardware" and ident.params is None and ident.params_name == REAL_STAND

@@ -177,3 +177,99 @@ def test_a_log_from_a_fly_run_holds_the_link_timing_and_reviews_to_the_flights_s
     want.pop("link")  # the link's statistics are fly's own report, not a function of the recorded steps
     assert got.pop("wall_time_s") >= want.pop("wall_time_s")  # equal when the loop stored its summary
     assert got == want
+
+
+# -- every kind of log the project writes reviews (issue 14 item 2) --------------------------------------
+# run: test_review_command_end_to_end above and tests/test_cli_run.py; fly: the test above. 'sweep' writes
+# no MCAP log (draws.csv and summary.json only), so it has nothing to review.
+
+def test_compare_and_reproduce_logs_review_to_their_runs_summaries(tmp_path):
+    r = cli("compare", "--scenario", "case2", "--plant", "analytic", "--duration", "0.5", "--quiet",
+            "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    r = cli("reproduce", "--plant", "analytic", "--duration", "0.3", "--jobs", "1", "--quiet", "--out", tmp_path / "rep")
+    assert r.returncode == 0, r.stderr
+    for log, summary in ((tmp_path / "cmp" / "lqr.mcap", tmp_path / "cmp" / "summary.json"),
+                         (tmp_path / "rep" / "case3" / "learning.mcap", tmp_path / "rep" / "case3" / "summary.json")):
+        out = tmp_path / "review" / log.parent.name
+        r = cli("review", log, "--out", out)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        want = json.loads(summary.read_text())[log.stem]
+        got = json.loads((out / "summary.json").read_text())
+        assert got.pop("wall_time_s") >= 0 and want.pop("wall_time_s") >= 0
+        assert got == want
+        assert (out / "tracking.png").exists()
+
+
+def _review_vehicle_log(log, out, plant, params_name, steps):
+    r = cli("review", log, "--out", out)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["source"] == "aero-twin vehicle" and s["plant"] == plant and s["params"] == params_name
+    assert s["steps"] >= steps and s["armed_steps"] >= steps and s["failsafes"] == []
+    assert s["counters"]["steps"] == s["steps"]
+    assert 0 < s["max_abs_voltage"]["pitch"] <= 24.0
+    assert (out / "tracking.png").exists() and (out / "voltage.png").exists()
+    assert f"{plant}, {params_name}" in r.stdout
+    return s
+
+
+def test_a_vehicles_own_log_reviews_for_the_twin_and_the_analytic_backend(tmp_path):
+    from test_mavlink_fly import lockstep_vehicle
+
+    from twin import scenarios
+    from twin.mavlink.fly import fly_scenario
+
+    for backend, plant in (("twin", "mujoco"), ("analytic", "analytic")):
+        log = tmp_path / f"{backend}.mcap"
+        with lockstep_vehicle(backend=backend, log=log) as url:
+            fly_scenario(scenarios.load("case1"), "pid", url, duration=0.3)
+        s = _review_vehicle_log(log, tmp_path / backend, plant, "paper", 300)
+        assert s["simulated"] is True and s["max_abs_angle_deg"]["yaw"] > 0
+
+
+def test_the_real_stand_on_a_fake_card_fly_and_vehicle_logs_name_the_stand_and_review(tmp_path):
+    """The Quanser backend on the fake HIL card, served in realtime: fly records 'the real stand' (no
+    parameter set, the stand's own sensors, no disturbance imposed), and both logs review."""
+    import threading
+    import warnings
+
+    from twin import scenarios
+    from twin.hardware.fake_hil import FakeHIL
+    from twin.hardware.quanser import QuanserConfig, QuanserPlant
+    from twin.mavlink import protocol as P
+    from twin.mavlink.fly import fly_scenario
+    from twin.mavlink.links import open_channel
+    from twin.mavlink.settings import REAL_STAND
+    from twin.mavlink.vehicle import Vehicle
+
+    card = FakeHIL()
+    hw = QuanserPlant(card, QuanserConfig(), control_period=1e-3)
+    control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
+    vlog = tmp_path / "vehicle.mcap"
+    vehicle = Vehicle(lambda d, r: hw, control, [], mode="realtime", simulated=False, command_timeout_s=1.0,
+                      recorder=McapRecorder(vlog))
+    thread = threading.Thread(target=vehicle.serve, kwargs={"duration_s": 60.0}, daemon=True)
+    thread.start()
+    flog = tmp_path / "fly.mcap"
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            flown = fly_scenario(scenarios.load("case1"), "pid", f"udpout:127.0.0.1:{control.link.address[1]}",
+                                 duration=0.3, recorders=[McapRecorder(flog)])
+    finally:
+        vehicle.stop()
+        thread.join(10.0)
+        control.close()
+    assert any("real hardware" in str(w.message) for w in caught)
+    s = flown.summary
+    assert s["params"] == REAL_STAND and s["vehicle"]["backend"] == "hardware" and not s["vehicle"]["simulated"]
+    assert s["vehicle"]["params_values"] is None and s["vehicle"]["realism"] == "the stand's own sensors"
+    assert s["vehicle"]["disturbance"] == "none imposed"
+    meta = read_log(flog).recording.meta
+    assert meta["params"] == REAL_STAND and meta["params_values"] is None and meta["disturbance"] is None
+    r = cli("review", flog, "--out", tmp_path / "fly-review")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert json.loads((tmp_path / "fly-review" / "summary.json").read_text())["params"] == REAL_STAND
+    v = _review_vehicle_log(vlog, tmp_path / "vehicle-review", "hardware", REAL_STAND, 250)
+    assert v["simulated"] is False and v["max_abs_angle_deg"] == {"pitch": 0.0, "yaw": 0.0}  # the card never moved
