@@ -216,3 +216,41 @@ def test_a_diverging_draw_fails_alike_on_both_engines():
 def test_an_unknown_sweep_engine_is_refused():
     with pytest.raises(UserError, match="unknown sweep engine 'gpu'"):
         run_sweep(scenarios.load("case1"), "lqr", VARY, 2, seed=1, engine="gpu")
+
+
+def _stiff_set(tmp_path, dp):
+    """The paper's set with a pitch friction so large against Jp that RK4 at 1 kHz diverges for some
+    draws (D/J h beyond RK4's stability bound): a real failure, not a forced one."""
+    from twin import params
+    path = tmp_path / f"stiff-{dp:g}.toml"
+    params.save(params.load("paper").replace(Dp=dp), path)
+    return path
+
+
+def test_a_sweep_in_which_every_draw_fails_is_an_error_and_writes_nothing_that_looks_done(cli, tmp_path):
+    out = tmp_path / "all-failed"
+    r = cli("sweep", "--plant", "analytic", "--params", _stiff_set(tmp_path, 300.0), "--vary", "Dp=10%", "--n", "4",
+            "--workers", "1", "--duration", "0.05", "--quiet", "--out", out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "every one of the 4 draws failed" in lines[0] and "non-finite" in lines[0]
+    assert not (out / "summary.json").exists() and not (out / "draws.csv").exists()
+
+
+def test_a_sweep_in_which_some_draws_fail_counts_them_with_the_reason(cli, tmp_path):
+    out = tmp_path / "some-failed"
+    r = cli("sweep", "--plant", "analytic", "--params", _stiff_set(tmp_path, 60.0), "--vary", "Dp=50%", "--n", "8",
+            "--workers", "1", "--duration", "0.05", "--quiet", "--out", out)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    f = s["failures"]
+    assert 0 < f["count"] < 8 and f["count"] == s["failed"] and "non-finite" in f["reason"]
+    with open(out / "draws.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    failed_rows = [int(row["draw"]) for row in rows if float(row["failed"]) > 0]
+    assert failed_rows == f["draws"]
+    assert 0 < f["fail_time_s"]["min"] <= f["fail_time_s"]["max"] <= 0.05
+    # the draws that failed are those with the largest friction (the stiffest): the reason is the physics
+    dp = {int(row["draw"]): float(row["Dp"]) for row in rows}
+    assert min(dp[i] for i in failed_rows) > max(dp[i] for i in dp if i not in failed_rows)
+    assert f"{f['count']} of 8 draws failed" in r.stdout

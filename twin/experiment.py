@@ -6,6 +6,7 @@ MAVLink ``fly`` command assembles the same loop with a remote plant.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -94,6 +95,61 @@ def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief, par
     return meta
 
 
+#: The longest run a command accepts, s (a guard against a typo like 1e9, not a physical limit).
+MAX_DURATION_S = 1e6
+
+
+def check_duration(duration: float | None, sc: Scenario, where: str = "--duration") -> None:
+    """Refuse a run length that is not a positive number of seconds of at least one control period.
+
+    Raises
+    ------
+    UserError
+        Naming ``where`` and, for a run shorter than a step, the scenario's control period.
+    """
+    if duration is None:
+        return
+    if not (math.isfinite(duration) and 0 < duration < MAX_DURATION_S):
+        raise UserError(f"{where} must be a positive number of seconds below {MAX_DURATION_S:g}, got {duration:g}.")
+    if int(round(duration / sc.control_period)) < 1:
+        raise UserError(f"{where} {duration:g} s is shorter than one control period of scenario '{sc.name}' "
+                        f"({sc.control_period:g} s at {sc.control_rate_hz:g} Hz); give at least "
+                        f"{sc.control_period:g} s.")
+
+
+@dataclass
+class CheckedRun:
+    """What :func:`check_run` resolved: the true and believed parameter sets."""
+
+    true_params: object
+    belief: object
+
+
+def check_run(sc: Scenario, *, params: str | None = None, controller_params: str | None = None,
+              duration: float | None = None, controllers=(), plant_kind: str | None = None) -> CheckedRun:
+    """Everything a run of ``sc`` checks before it starts, in one place (``run``, ``compare``,
+    ``reproduce``, ``fly``, ``sweep`` and ``scenario check`` call it).
+
+    Loads the true and believed parameter sets, checks the duration, builds each controller of
+    ``controllers`` as the scenario configures it (its excitation included) and, given ``plant_kind``,
+    the plant with the scenario's disturbance and sensors.
+
+    Raises
+    ------
+    UserError
+        The first thing that a run would refuse, in one sentence naming it.
+    """
+    true_params = paramsets.load(params or sc.params)
+    belief = paramsets.load(controller_params or sc.controller_params)
+    check_duration(duration, sc)
+    for name in controllers:
+        controller_for(sc, name, belief, sc.control_period)
+    if plant_kind is not None:
+        make_plant(plant_kind, true_params, control_period=sc.control_period, disturbance=sc.disturbance,
+                   realism=sc.realism).close()
+    return CheckedRun(true_params, belief)
+
+
 def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco", *,
                  params: str | None = None, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
@@ -123,8 +179,8 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
     engine : {'auto', 'compiled', 'python'}
         Who runs the steps (:func:`twin.loop.run_loop`).
     """
-    true_params = paramsets.load(params or sc.params)
-    belief = paramsets.load(controller_params or sc.controller_params)
+    checked = check_run(sc, params=params, controller_params=controller_params, duration=duration)
+    true_params, belief = checked.true_params, checked.belief
     realism = effective_realism(sc, realistic, seed)
     plant = make_plant(plant_kind, true_params, control_period=sc.control_period,
                        disturbance=sc.disturbance, realism=realism)

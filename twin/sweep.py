@@ -449,6 +449,44 @@ def worst_draws(metrics: dict, k: int = 5) -> list[int]:
     return [int(i) for i in np.argsort(-score, kind="stable")[:k]]
 
 
+#: Why a draw fails, in the sweep's words: the one way both engines mark a run as failed.
+FAILURE_REASON = ("the commanded voltage or the state became non-finite, or MuJoCo found the state unstable "
+                  "and reset it")
+
+
+def check_some_ran(result: "SweepResult", sc: Scenario, params: str | None = None) -> None:
+    """Refuse a sweep in which every draw failed: there is nothing to summarize (``aero-twin sweep``
+    calls it before writing anything).
+
+    Raises
+    ------
+    UserError
+        Saying how many failed, why and from when.
+    """
+    m = result.metrics
+    n = int(m["failed"].size)
+    if not np.all(m["failed"] > 0):
+        return
+    t = m["fail_time_s"][np.isfinite(m["fail_time_s"])]
+    when = f", the first at t = {t.min():.4g} s" if t.size else ""
+    raise UserError(f"every one of the {n} draws failed ({FAILURE_REASON}{when}): a sweep with no run to "
+                    f"summarize is an error; try smaller --vary ranges or check the scenario with "
+                    f"'aero-twin run --scenario {sc.name} --params {params or sc.params}'.")
+
+
+def failures(metrics: dict) -> dict:
+    """How many draws failed, which, when, and why (the ``failures`` entry of ``summary.json``)."""
+    failed = np.flatnonzero(metrics["failed"] > 0)
+    out = {"count": int(failed.size), "draws": [int(i) for i in failed[:50]]}
+    if failed.size:
+        t = metrics["fail_time_s"][failed]
+        t = t[np.isfinite(t)]
+        out["reason"] = FAILURE_REASON
+        if t.size:
+            out["fail_time_s"] = {"min": float(t.min()), "median": float(np.median(t)), "max": float(t.max())}
+    return out
+
+
 def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, metrics, nominal_metrics, *,
                     n, seed, duration, executor, workers, wall) -> dict:
     """The content of ``summary.json`` (JSON-ready; angles in degrees, voltages in volts)."""
@@ -462,6 +500,7 @@ def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, 
                           "max_drawn": float(values[:, j].max())} for j, v in enumerate(variations)},
         "executor": executor, "workers": workers, "wall_time_s": wall,
         "failed": int(np.sum(metrics["failed"] > 0)),
+        "failures": failures(metrics),
         "nominal": {k: _json_float(nominal_metrics.get(k)) for k in figures},
         "statistics": {k: _stats(metrics[k]) for k in figures if k not in ("failed", "fail_time_s")},
         "worst_draws": [dict(draw=i, **{v.name: float(values[i, j]) for j, v in enumerate(variations)},

@@ -52,11 +52,6 @@ def command_line() -> str:
     return "aero-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
-def check_duration(d) -> None:
-    if d is not None and not (d > 0 and d < 1e6):
-        raise UserError(f"--duration must be a positive number of seconds, got {d}.")
-
-
 def add_video_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--video", action="store_true",
                    help=f"also replay {what} offscreen as H.264 MP4 (640x480, 30 fps, tracking camera, reference "

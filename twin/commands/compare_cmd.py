@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
-                                  command_line)
-from twin.experiment import mcap_log, out_dir, run_scenario
+from twin.commands.common import CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, command_line
+from twin.experiment import check_run, mcap_log, out_dir, run_scenario
 from twin.progress import Progress
 from twin.summary import write_summary
 
@@ -34,13 +33,13 @@ def main(args) -> int:
     from twin.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
     from twin.report import error_table
     from twin.errors import UserError
-    check_duration(args.duration)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in names if c not in CONTROLLER_CHOICES]
     if bad or not names:
         raise UserError(f"--controllers: unknown controller(s) {', '.join(bad) or '(none given)'}; "
                         f"choose from {', '.join(CONTROLLER_CHOICES)}.")
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
     bar = Progress(len(names), f"compare {sc.name} on {args.plant}", enabled=not args.quiet)
     results = {}

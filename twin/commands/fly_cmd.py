@@ -7,8 +7,8 @@ import signal
 import sys
 
 from twin import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.experiment import out_dir
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario
+from twin.experiment import check_run, out_dir
 from twin.mavlink.fly import fly_scenario
 from twin.mavlink.remote_plant import VehicleStopped
 from twin.mavlink.signing import load_key
@@ -66,8 +66,8 @@ def _recorders(args, out):
 
 def main(args) -> int:
     from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
-    check_duration(args.duration)
     sc = scenarios.load(args.scenario)
+    check_run(sc, controller_params=args.controller_params, duration=args.duration)
     key = load_key(args.signing_key) if args.signing_key else None
     out = out_dir(args.out)
     bar = Progress(1.0, f"{sc.name} {args.controller} over {args.connect}", enabled=not args.quiet)

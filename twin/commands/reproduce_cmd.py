@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from twin import scenarios
 from twin.commands.common import add_engine_option
 from twin.errors import UserError
-from twin.experiment import CONTROLLERS, margins_dict, mcap_log, out_dir, run_scenario
+from twin.experiment import CONTROLLERS, check_run, margins_dict, mcap_log, out_dir, run_scenario
 from twin.progress import Progress
 from twin.summary import write_summary
 
@@ -52,10 +52,10 @@ def _one(case: str, controller: str, plant: str, duration, log_dir, engine: str 
 def main(args) -> int:
     from twin.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
     from twin.report import write_report
-    if args.duration is not None and not args.duration > 0:
-        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}.")
     if args.jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}.")
+    for c in CASES:
+        check_run(scenarios.load(c), duration=args.duration)
     out = out_dir(args.out)
     start = time.monotonic()
     jobs = [(c, k) for c in CASES for k in CONTROLLERS]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 
 from twin import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
+from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario,
                                   add_video_option, command_line, write_video)
-from twin.experiment import mcap_log, out_dir, run_scenario
+from twin.experiment import check_run, mcap_log, out_dir, run_scenario
 from twin.progress import Progress
 from twin.summary import write_summary
 
@@ -38,8 +38,8 @@ def register(sub) -> None:
 
 def main(args) -> int:
     from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
-    check_duration(args.duration)
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
     bar = Progress(1.0, f"{sc.name} {args.controller} on {args.plant}", enabled=not args.quiet)
     try:

@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 
 from twin import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
-from twin.experiment import out_dir
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario
+from twin.experiment import check_run, out_dir
 from twin.plants import KINDS as PLANTS
 from twin.errors import UserError
 from twin.progress import Progress
-from twin.sweep import ENGINES, EXECUTORS, parse_vary, run_sweep, write_outputs
+from twin.sweep import ENGINES, EXECUTORS, check_some_ran, parse_vary, run_sweep, write_outputs
 
 
 def register(sub) -> None:
@@ -61,13 +61,13 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    check_duration(args.duration)
     if not args.vary:
         raise UserError("give at least one --vary NAME=PERCENT%, e.g. --vary Jp=20%.")
     variations = [parse_vary(v) for v in args.vary]
     if args.n < 1:
         raise UserError(f"--n must be a positive number of draws, got {args.n}.")
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out_dir(args.out)                     # before the draws: a bad --out must not cost a sweep
     bar = Progress(args.n, f"sweep {sc.name} {args.controller} on {args.plant}", enabled=not args.quiet)
     try:
@@ -77,6 +77,7 @@ def main(args) -> int:
                         engine=args.engine)
     finally:
         bar.close()
+    check_some_ran(res, sc, args.params)
     files = write_outputs(res, sc, args.controller, args.plant, variations, args.out, params=args.params,
                           controller_params=args.controller_params)
     s = res.summary
@@ -86,5 +87,10 @@ def main(args) -> int:
           f"median {rms.get('p50', float('nan')):.4g} deg, 95th percentile {rms.get('p95', float('nan')):.4g} deg, "
           f"worst {rms.get('max', float('nan')):.4g} deg (nominal {nominal if nominal is None else f'{nominal:.4g}'} "
           f"deg); {s['failed']} failed; {s['wall_time_s']:.1f} s wall")
+    if s["failed"]:
+        f = s["failures"]
+        when = f", from t = {f['fail_time_s']['min']:.4g} s" if "fail_time_s" in f else ""
+        print(f"{s['failed']} of {args.n} draws failed ({f['reason']}{when}); their RMS errors are NaN "
+              f"in {files['table']} and left out of the statistics")
     print(f"wrote {files['table']}, {files['summary']} and 3 figures in {args.out}")
     return 0
