@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from twin import scenarios
-from twin.experiment import run_scenario
-from twin.mavlink.fly import fly_scenario
+from twin.sim import scenarios
+from twin.sim.experiment import run_scenario
+from twin.io.mavlink.fly import fly_scenario
 
 #: What may differ between a fly run and an in-process run: how long it took, where it ran, the link.
 NOT_FIGURES = {"wall_time_s", "plant", "link", "vehicle"}
@@ -90,7 +90,7 @@ def test_fly_command_reproduces_run_command(tmp_path):
     assert_same_figures(s_fly, s_run)
     figs = [sorted(p.name for p in (tmp_path / d).glob("*.png")) for d in ("fly", "run")]
     assert figs[0] == figs[1] and figs[0]
-    from twin.log import read_recording
+    from twin.io.log import read_recording
     flown = read_recording(tmp_path / "fly" / "run.mcap")             # the controller's log, with the link
     assert flown.data.shape[0] == 1500 and "link.round_trip_s" in flown
     served = read_recording(tmp_path / "vehicle.mcap")                # the vehicle's own log
@@ -130,8 +130,8 @@ def test_fly_gives_the_true_acceleration_to_a_controller_that_reads_it():
 
 def test_fly_refuses_a_vehicle_with_another_parameter_set_and_labels_an_accepted_one_truthfully(tmp_path):
     """Issue 14 item 1: a 'paper' vehicle flown with case3 (whose set is 'quanser')."""
-    from twin import params as paramsets
-    from twin.log import read_recording
+    from twin.core import params as paramsets
+    from twin.io.log import read_recording
 
     with lockstep_vehicle(params="paper") as url:
         refused = subprocess.run([sys.executable, "-m", "twin", "fly", "--connect", url, "--scenario", "case3",
@@ -165,14 +165,14 @@ def test_fly_refuses_a_vehicle_with_another_parameter_set_and_labels_an_accepted
 def test_the_vehicle_says_what_it_is_in_read_only_parameters(tmp_path):
     """PLANT_KIND / PLANT_SET / PLANT_<FIELD> read back into the set the plant has, for a built-in set, a
     user's file and the real stand (the Quanser backend on a fake HIL card)."""
-    from twin import params as paramsets
-    from twin.hardware.fake_hil import FakeHIL
-    from twin.hardware.quanser import QuanserConfig, QuanserPlant
-    from twin.mavlink import protocol as P
-    from twin.mavlink.links import open_channel
-    from twin.mavlink.settings import OWN_SET, REAL_STAND, read_identity
-    from twin.mavlink.vehicle import Vehicle
-    from twin.plants import make_plant
+    from twin.core import params as paramsets
+    from twin.plants.hardware.fake_hil import FakeHIL
+    from twin.plants.hardware.quanser import QuanserConfig, QuanserPlant
+    from twin.io.mavlink import protocol as P
+    from twin.io.mavlink.links import open_channel
+    from twin.io.mavlink.settings import OWN_SET, REAL_STAND, read_identity
+    from twin.io.mavlink.vehicle import Vehicle
+    from twin.plants.registry import make_plant
 
     mine = paramsets.load("quanser").replace(Jp=0.0301)
     mine_file = tmp_path / "mine.toml"

@@ -6,14 +6,15 @@ import argparse
 import signal
 import sys
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario
-from twin.experiment import check_run, out_dir
-from twin.mavlink.fly import fly_scenario
-from twin.mavlink.remote_plant import VehicleStopped
-from twin.mavlink.signing import load_key
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.core.outputs import out_dir
+from twin.sim.experiment import check_run
+from twin.io.mavlink.fly import fly_scenario
+from twin.io.mavlink.remote_plant import VehicleStopped
+from twin.io.mavlink.signing import load_key
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
 
@@ -60,12 +61,12 @@ def _raise_interrupt(signum, frame):
 def _recorders(args, out):
     if args.no_log:
         return []
-    from twin.log import McapRecorder
+    from twin.io.log import McapRecorder
     return [McapRecorder(out / "run.mcap", extra_meta={"command": "fly " + " ".join(sys.argv[2:])})]
 
 
 def main(args) -> int:
-    from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     sc = scenarios.load(args.scenario)
     check_run(sc, controller_params=args.controller_params, duration=args.duration)
     key = load_key(args.signing_key) if args.signing_key else None

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario,
                                   add_video_option, command_line, write_video)
-from twin.experiment import check_run, mcap_log, out_dir, run_scenario
-from twin.progress import Progress
-from twin.summary import write_summary
+from twin.sim.experiment import check_run, run_scenario
+from twin.core.outputs import out_dir
+from twin.io.log import mcap_log
+from twin.present.progress import Progress
+from twin.core.summary import write_summary
 
 
 def register(sub) -> None:
@@ -37,7 +39,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     sc = scenarios.load(args.scenario)
     check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)

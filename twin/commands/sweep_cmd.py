@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import argparse
 
-from twin import scenarios
+from twin.sim import scenarios
 from twin.commands.common import CONTROLLER_CHOICES, add_scenario
-from twin.experiment import check_run, out_dir
-from twin.plants import KINDS as PLANTS
-from twin.errors import UserError
-from twin.progress import Progress
-from twin.sweep import ENGINES, EXECUTORS, check_some_ran, parse_vary, run_sweep, write_outputs
+from twin.core.outputs import out_dir
+from twin.sim.experiment import check_run
+from twin.plants.registry import KINDS as PLANTS
+from twin.core.errors import UserError
+from twin.present.progress import Progress
+from twin.analysis.sweep import ENGINES, EXECUTORS, check_some_ran, parse_vary, run_sweep, write_outputs
 
 
 def register(sub) -> None:
