@@ -41,7 +41,9 @@ Run 'aero-twin COMMAND --help' for a command's options.
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (also used by the docs and the tests)."""
-    parser = argparse.ArgumentParser(
+    from twin.commands.common import OneLineParser
+
+    parser = OneLineParser(
         prog="aero-twin",
         description="A MuJoCo digital twin of the Quanser AERO 2-DOF helicopter, with the simple learning "
                     "controller of Reyhanoglu, Jafari and Rehan (Electronics 2022), PID and LQR.",

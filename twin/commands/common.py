@@ -7,10 +7,28 @@ import argparse
 from twin.core import params
 
 from twin.sim import scenarios
-from twin.core.errors import UserError
 from twin.plants.registry import KINDS as PLANT_KINDS
 
 CONTROLLER_CHOICES = ("learning", "pid", "lqr")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose refusals are one line on stderr and exit status 2, like every other
+    bad input (argparse's own puts the usage first; ``--help`` still shows it)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help').\n")
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed is a whole number from 0 (numpy's generators take no negative one)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0 up, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0 up, got {value}")
+    return value
 
 
 def add_scenario(p: argparse.ArgumentParser, default: str | None = "case1") -> None:
@@ -32,7 +50,7 @@ def add_plant(p: argparse.ArgumentParser) -> None:
 def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds of simulated time (default: the scenario's, 60 s for the paper's cases)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the sensor noise (default: the scenario's)")
+    p.add_argument("--seed", type=seed, default=None, metavar="N", help="seed of the sensor noise (default: the scenario's)")
     p.add_argument("--realistic-sensors", action="store_true",
                    help="encoder quantization (2048/4096 counts per rev) and rates from differentiated encoder angles")
     p.add_argument("--quiet", action="store_true", help="no progress display")

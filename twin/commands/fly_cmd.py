@@ -7,7 +7,7 @@ import signal
 import sys
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario, seed
 from twin.core.outputs import out_dir
 from twin.sim.experiment import check_run
 from twin.io.mavlink.fly import fly_scenario
@@ -41,7 +41,7 @@ def register(sub) -> None:
     p.add_argument("--controller-params", default=None, metavar="NAME|FILE",
                    help="the parameters the controller believes (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of a simulated vehicle's sensor noise")
+    p.add_argument("--seed", type=seed, default=None, metavar="N", help="seed of a simulated vehicle's sensor noise")
     p.add_argument("--realistic-sensors", action="store_true",
                    help="encoder quantization and differentiated rates on a simulated vehicle")
     p.add_argument("--accept-vehicle-params", action="store_true",

@@ -42,6 +42,9 @@ def _check(args) -> int:
 
 
 def _save(args) -> int:
-    params.save(params.load(args.name), args.output)
+    from twin.core.outputs import out_file, write_text
+
+    out_file(args.output)                       # a bad path is refused before the set is read
+    write_text(args.output, params.to_toml(params.load(args.name)))
     print(f"wrote {args.output}")
     return 0

@@ -33,6 +33,13 @@ def _save(a) -> int:
 
 
 def _check(a) -> int:
+    from twin.sim.experiment import CONTROLLERS, check_run
+
     sc = scenarios.load(a.file)
-    print(f"{a.file}: a valid scenario '{sc.name}' ({sc.duration_s:g} s at {sc.control_rate_hz:g} Hz).")
+    # what 'run' checks before it starts (the same function): the parameter sets, the duration, each
+    # controller as configured, the plant with the scenario's disturbance and sensors
+    checked = check_run(sc, controllers=CONTROLLERS, plant_kind="mujoco")
+    print(f"{a.file}: a valid scenario '{sc.name}' ({sc.duration_s:g} s at {sc.control_rate_hz:g} Hz; plant "
+          f"'{checked.true_params.name}', controllers believe '{checked.belief.name}'; "
+          f"{', '.join(CONTROLLERS)} build).")
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario, seed
 from twin.core.outputs import out_dir
 from twin.sim.experiment import check_run
 from twin.plants.registry import KINDS as PLANTS
@@ -37,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--vary", action="append", default=[], metavar="NAME=P%",
                    help="vary the true parameter NAME uniformly within ±P%% of its nominal value; repeatable")
     p.add_argument("--n", type=int, default=100, metavar="N", help="number of draws (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the draws (default: %(default)s)")
+    p.add_argument("--seed", type=seed, default=0, metavar="N", help="seed of the draws (default: %(default)s)")
     p.add_argument("--plant", default="mujoco", choices=PLANTS,
                    help="the MuJoCo twin or the paper's analytic model (default: %(default)s)")
     p.add_argument("--params", default=None, metavar="NAME|FILE",

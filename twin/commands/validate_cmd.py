@@ -7,6 +7,7 @@ import sys
 import warnings
 
 from twin.sim import scenarios
+from twin.commands.common import seed
 from twin.core.errors import UserError
 from twin.sim.experiment import CONTROLLERS
 from twin.core.outputs import out_dir
@@ -28,7 +29,7 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/validate", metavar="DIR", help="output directory (default: %(default)s)")
     p.add_argument("--samples", type=int, default=2000, metavar="N",
                    help="random states per parameter set for the instantaneous comparison (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random states (default: %(default)s)")
+    p.add_argument("--seed", type=seed, default=0, metavar="N", help="seed of the random states (default: %(default)s)")
     p.add_argument("--profile-duration", type=float, default=10.0, metavar="S",
                    help="seconds of each open-loop voltage profile (default: %(default)s)")
     p.add_argument("--cases", default="case1,case2,case3", metavar="LIST",

@@ -38,3 +38,23 @@ def out_file(path: str | Path) -> Path:
         raise UserError(f"the output {p} is a directory, not a file.")
     out_dir(p.parent)
     return p
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to the output file ``path`` (checked by :func:`out_file`) through a temporary file,
+    so a failed write leaves no partial file and whatever was there before is kept.
+
+    Raises
+    ------
+    UserError
+        If the file cannot be written (no permission, a full or read-only file system).
+    """
+    p = out_file(path)
+    tmp = p.with_name(p.name + ".tmp")
+    try:
+        tmp.write_text(text)
+        tmp.replace(p)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"cannot write {p}: {exc.strerror or exc}.") from None
+    return p

@@ -117,6 +117,15 @@ def check_duration(duration: float | None, sc: Scenario, where: str = "--duratio
                         f"{sc.control_period:g} s.")
 
 
+def _load_set(given: str | None, option: str, sc: Scenario, field: str):
+    """The parameter set ``given`` on the command line, else the scenario's ``field``; a refusal names which."""
+    try:
+        return paramsets.load(given or getattr(sc, field))
+    except UserError as exc:
+        where = option if given else f"scenario '{sc.name}', field '{field}'"
+        raise UserError(f"{where}: {str(exc)[0].lower()}{str(exc)[1:]}") from None
+
+
 @dataclass
 class CheckedRun:
     """What :func:`check_run` resolved: the true and believed parameter sets."""
@@ -139,8 +148,8 @@ def check_run(sc: Scenario, *, params: str | None = None, controller_params: str
     UserError
         The first thing that a run would refuse, in one sentence naming it.
     """
-    true_params = paramsets.load(params or sc.params)
-    belief = paramsets.load(controller_params or sc.controller_params)
+    true_params = _load_set(params, "--params", sc, "params")
+    belief = _load_set(controller_params, "--controller-params", sc, "controller_params")
     check_duration(duration, sc)
     for name in controllers:
         controller_for(sc, name, belief, sc.control_period)

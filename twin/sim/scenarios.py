@@ -163,6 +163,11 @@ def from_dict(doc: dict, where: str, name: str) -> Scenario:
                       rate_filter_hz=number(rr, "rate_filter_hz", f"{where} [realism]", 50.0, positive=True),
                       noise_std_rad=rad(number(rr, "noise_std_deg", f"{where} [realism]", 0.0)),
                       seed=seed, rotor_tau_s=number(rr, "rotor_tau_s", f"{where} [realism]", 0.0))
+    nyquist = rate / 2.0
+    if ("rate_filter_hz" in rr or realism.rate_from_encoder) and not realism.rate_filter_hz < nyquist:
+        raise UserError(f"{where}: field 'realism.rate_filter_hz' is {realism.rate_filter_hz:g} Hz, not below the "
+                        f"Nyquist limit {nyquist:g} Hz of the control rate {rate:g} Hz (a discrete filter cannot "
+                        "pass more); give a cut-off below it.")
     if realism.noise_std_rad < 0 or realism.rotor_tau_s < 0:
         raise UserError(f"{where}: realism noise and rotor lag must not be negative.")
     learning = LearningConfig.from_dict(doc.get("learning", {}), where=f"{where} [learning]")
