@@ -58,6 +58,8 @@ def test_reproduce_writes_every_paper_figure(cli, tmp_path):
     for n in (2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 14, 15, 16, 17):
         assert f"### Figure {n}." in report, n
     assert "Eq. (24)" in report and "0.5 rad/s²" in report
+    # the window of the RMS figures is the runs' own second half, not the paper's 30-60 s (issue 14 item 6)
+    assert "second half of each run (0.75-1.5 s)" in report and "30-60" not in report
     for case in ("case1", "case2", "case3"):
         s = json.loads((out / case / "summary.json").read_text())
         assert set(s) == {"learning", "pid", "lqr"}

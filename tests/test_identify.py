@@ -267,3 +267,37 @@ def test_identify_cli_bad_log_is_one_sentence_exit_2(tmp_path):
     assert not (tmp_path / "x.toml").exists()
     r = _cli("identify", tmp_path / "missing.mcap", "--out", tmp_path / "x.toml")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_identify_uses_the_logs_plant_set_and_its_disturbance(cli, tmp_path):
+    """Issue 14 item 8: a sysid run of the 'paper' plant under the 0.5 rad/s^2 disturbance of the paper's cases.
+    Without the logged disturbance taken as known the gravity term comes out about half its value (measured
+    -51 %), and with the 'quanser' prior the inertias (so every gain) would be Quanser's."""
+    import json
+
+    doc = scenarios.to_dict(scenarios.load("sysid"))
+    doc["disturbance"] = {"kind": "acceleration", "pitch": 0.5, "yaw": 0.5, "start_s": 0.0}
+    import tomli_w
+    sc_file = tmp_path / "sysid-disturbed.toml"
+    sc_file.write_text(tomli_w.dumps(doc))
+    r = cli("run", "--scenario", sc_file, "--controller", "lqr", "--params", "paper", "--duration", "20", "--quiet",
+            "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    r = cli("identify", tmp_path / "run" / "run.mcap", "--out", tmp_path / "fit.toml", "--json", tmp_path / "fit.json")
+    assert r.returncode == 0, r.stderr
+    assert "inertias from 'paper', the log's own plant set" in r.stdout
+    assert "disturbance torque (dist_p, dist_y) was taken as known" in r.stdout
+    errors = json.loads((tmp_path / "fit.json").read_text())["errors_against_log_plant"]
+    assert abs(errors["G"]) < 0.02 and abs(errors["Kpp"]) < 0.02 and abs(errors["Kyy"]) < 0.02, errors
+    assert params.load(tmp_path / "fit.toml").Jp == params.load("paper").Jp
+
+
+def test_identify_names_an_empty_window(cli, tmp_path):
+    r = cli("run", "--scenario", "sysid", "--controller", "lqr", "--duration", "1", "--quiet", "--out", tmp_path / "r")
+    assert r.returncode == 0, r.stderr
+    for window, needle in ((["--from", "15", "--to", "5"], "--from 15 s --to 5 s holds no samples"),
+                           (["--from", "100"], "--from 100 s holds no samples")):
+        r = cli("identify", tmp_path / "r" / "run.mcap", "--out", tmp_path / "fit.toml", *window)
+        assert r.returncode == 2 and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr and "0 to 0.999 s" in r.stderr
+        assert "smooth less" not in r.stderr and not (tmp_path / "fit.toml").exists()

@@ -56,6 +56,8 @@ from twin.core.recording import Recording
 
 #: Channels a log must have (measured angles, applied voltages, time).
 REQUIRED = ("t", "meas_theta", "meas_psi", "v_p", "v_y")
+#: The generalized disturbance torque a simulated run logs (N m, over each control period).
+DISTURBANCE = ("dist_p", "dist_y")
 #: Signals known without noise (the excitation the controller added, the references): when the log
 #: has the excitation, these make the instruments.
 KNOWN_SIGNALS = ("ctrl.exc_p", "ctrl.exc_y", "ref_theta", "ref_psi")
@@ -270,6 +272,9 @@ def _channels(rec: Recording, where: str) -> tuple[float, dict]:
         raise UserError(f"{where}: the samples are not evenly spaced in time (steps from {dt.min():.6g} to "
                         f"{dt.max():.6g} s); identification needs a fixed control period.")
     data = {c: np.asarray(rec[c], dtype=float) for c in REQUIRED}
+    for c in DISTURBANCE:
+        if c in rec:         # a simulated run's own disturbance torque: known, so it is not fitted
+            data[c] = np.nan_to_num(np.asarray(rec[c], dtype=float))
     for c, v in data.items():
         if not np.isfinite(v).all():
             raise UserError(f"{where}: channel '{c}' has non-finite values.")
@@ -304,6 +309,16 @@ def identify(rec: Recording, prior: paramsets.ParamSet | None = None, smoothing_
     if not (math.isfinite(smoothing_s) and smoothing_s > 0):
         raise UserError(f"smoothing must be a positive number of seconds, got {smoothing_s}.")
     dt, d = _channels(rec, where)
+    for name, x in (("--from", t_start), ("--to", t_end)):
+        if x is not None and not math.isfinite(x):
+            raise UserError(f"{where}: {name} must be a finite time in seconds, got {x}.")
+    t0, t1 = float(d["t"][0]), float(d["t"][-1])
+    lo = t0 if t_start is None else max(t0, t_start)
+    hi = t1 if t_end is None else min(t1, t_end)
+    if (t_start is not None or t_end is not None) and not lo < hi:
+        asked = " ".join(f"{name} {x:g} s" for name, x in (("--from", t_start), ("--to", t_end)) if x is not None)
+        raise UserError(f"{where}: the window {asked} holds no samples (the log runs from {t0:g} to {t1:g} s); "
+                        "give --from before --to, both within the log.")
     sel = np.ones(len(d["t"]), dtype=bool)
     if t_start is not None:
         sel &= d["t"] >= t_start
@@ -332,6 +347,11 @@ def identify(rec: Recording, prior: paramsets.ParamSet | None = None, smoothing_
     y_p = a1 * thdd + ml2 * psd**2 * sc
     X_p = np.column_stack([S(vp), S(vy), -S(np.cos(th)), -th_s, -thd])
     y_y = b1 * psdd - 2.0 * ml2 * psd * thd * sc
+    known_disturbance = all(c in d for c in DISTURBANCE) and any(np.any(d[c] != 0) for c in DISTURBANCE)
+    if known_disturbance:
+        # the log says which torque the plant added: it is part of the model's right-hand side, not of the fit
+        y_p = y_p - S(mid(d["dist_p"]))
+        y_y = y_y - S(mid(d["dist_y"]))
     X_y = np.column_stack([S(vp), S(vy), -psd])
     for name, X in (("pitch", X_p), ("yaw", X_y)):
         if np.linalg.matrix_rank(X / np.sqrt(np.mean(X**2, axis=0) + 1e-300)) < X.shape[1]:
@@ -367,6 +387,8 @@ def identify(rec: Recording, prior: paramsets.ParamSet | None = None, smoothing_
           "yaw": float(1 - np.sum(res_y**2) / np.sum((y_y - y_y.mean()) ** 2))}
     v_max = float(rec.meta.get("v_max", prior.v_max)) if isinstance(rec.meta, dict) else prior.v_max
     fitted, notes = _paramset(est, prior, where, smoothing_s, len(y_p), v_max)
+    if known_disturbance:
+        notes.append("the log's disturbance torque (dist_p, dist_y) was taken as known and removed before the fit.")
     return Fit(fitted, est, ratios, prior, len(y_p), smoothing_s, resid, r2, method, notes)
 
 

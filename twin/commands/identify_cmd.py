@@ -29,9 +29,9 @@ def register(sub) -> None:
     )
     p.add_argument("log", metavar="LOG.mcap", help="an aero-twin MCAP log (from 'aero-twin run' or a hardware run)")
     p.add_argument("--out", required=True, metavar="FILE", help="parameter file to write (TOML)")
-    p.add_argument("--prior", default="quanser", metavar="NAME|FILE",
-                   help="set that fixes the inertias, mass, gravity and arms "
-                        "(default: %(default)s, the manufacturer's)")
+    p.add_argument("--prior", default=None, metavar="NAME|FILE",
+                   help="set that fixes the inertias, mass, gravity and arms (default: the plant's set the log "
+                        "records for a simulated run, else quanser, the manufacturer's)")
     p.add_argument("--smoothing-ms", type=float, default=identify.SMOOTHING_S * 1e3, metavar="MS",
                    help="standard deviation of the differentiating Gaussian kernel (default: %(default)g ms)")
     p.add_argument("--from", dest="t_start", type=float, default=None, metavar="S",
@@ -44,12 +44,27 @@ def register(sub) -> None:
 def _truth(meta: dict):
     """The plant's parameters a simulated run recorded (None for a hardware log)."""
     vals = meta.get("params_values") if isinstance(meta, dict) else None
-    if not isinstance(vals, dict) or meta.get("plant") not in ("mujoco", "analytic"):
+    simulated = meta.get("plant") in ("mujoco", "analytic") or (meta.get("vehicle") or {}).get("simulated")
+    if not isinstance(vals, dict) or not simulated:
         return None
     out = dict(vals)
     if all(isinstance(vals.get(k), (int, float)) for k in ("m", "g", "l_cm")):
         out["G"] = vals["m"] * vals["g"] * vals["l_cm"]  # the gravity term the fit estimates
     return out
+
+
+def _prior(arg, meta: dict):
+    """``--prior`` if given; else the plant's set the log records (a simulated run), else ``quanser``."""
+    if arg is not None:
+        return params.load(arg), f"'{arg}' (--prior)"
+    truth = _truth(meta)
+    if truth is not None:
+        vals = {k: truth[k] for k in params.FIELDS if k in truth}
+        if len(vals) == len(params.FIELDS):
+            name = str(meta.get("params") or "the log's plant")
+            return params.from_dict({"name": name, "values": vals}, where="the log's params_values", name=name), \
+                f"'{name}', the log's own plant set"
+    return params.load("quanser"), "'quanser' (the log records no plant set)"
 
 
 def main(args) -> int:
@@ -62,14 +77,14 @@ def main(args) -> int:
     if args.json:
         out_file(args.json)
     rec = read_recording(args.log)
-    prior = params.load(args.prior)
+    prior, prior_text = _prior(args.prior, rec.meta if isinstance(rec.meta, dict) else {})
     fit = identify.identify(rec, prior, smoothing_s=args.smoothing_ms * 1e-3, where=str(args.log),
                             t_start=args.t_start, t_end=args.t_end)
     identify.write(fit, out)
     params.load(out)  # what was written must load back
     truth = _truth(rec.meta)
     print(f"{args.log}: {fit.samples} samples per axis, {fit.method}; R^2 pitch {fit.r2['pitch']:.3f}, "
-          f"yaw {fit.r2['yaw']:.3f}; inertias from '{prior.name}'")
+          f"yaw {fit.r2['yaw']:.3f}; inertias from {prior_text}")
     header = f"  {'':<4} {'estimate':>12} {'95 % CI':>11} {'CI %':>7}"
     if truth:
         header += f"  {'log plant':>11} {'error':>8}"

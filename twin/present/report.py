@@ -55,6 +55,36 @@ def _tail_mean_error_deg(rec: Recording, ch: str, seconds: float = 10.0) -> floa
     return float(np.degrees(np.mean(rec[ch][sel])))
 
 
+def second_half_window(rec: Recording) -> tuple[float, float]:
+    """The times (s) of the first row of the second half and of the run's end: where the summary's RMS is taken
+    (:func:`twin.core.summary.summarize` uses rows ``n // 2`` onwards)."""
+    n = rec.data.shape[0]
+    end = rec.meta.get("duration_s")
+    return float(rec.t[n // 2]), float(end if end is not None else rec.t[-1])
+
+
+def _windows_text(recordings: dict) -> str:
+    """'30-60 s', or each distinct window when the runs differ in length, from the recordings themselves."""
+    seen = []
+    for by_ctrl in recordings.values():
+        for rec in by_ctrl.values():
+            if rec.data.shape[0]:
+                w = tuple(round(x, 6) for x in second_half_window(rec))
+                if w not in seen:
+                    seen.append(w)
+    return ", ".join(f"{a:g}-{b:g} s" for a, b in seen) or "no rows"
+
+
+def _plant_text(recordings: dict) -> str:
+    """What ran, from the recordings' metadata: the plant and the control rate."""
+    metas = [rec.meta for by_ctrl in recordings.values() for rec in by_ctrl.values()]
+    plants = sorted({str(m.get("plant")) for m in metas})
+    rates = sorted({float(m.get("control_rate_hz")) for m in metas if m.get("control_rate_hz")})
+    names = {"mujoco": "the MuJoCo twin (`models/aero.xml`)", "analytic": "the analytic model, Eqs. (1)-(2)"}
+    return (f"Plant: {' and '.join(names.get(p, p) for p in plants)}, "
+            f"{' / '.join(f'{r:g}' for r in rates)} Hz control.")
+
+
 def write_report(out: Path, summaries: dict, recordings: dict, figures: dict, margins: dict,
                  wall_time_s: float, scenario_text: dict) -> Path:
     """Write ``out/report.md``.
@@ -77,14 +107,15 @@ def write_report(out: Path, summaries: dict, recordings: dict, figures: dict, ma
     L.append("")
     L.append(f"Written by `aero-twin reproduce`; all numbers below come from the runs that wrote this file "
              f"({sum(len(v) for v in summaries.values())} runs, {wall_time_s:.1f} s wall-clock in all). "
-             "Plant: the MuJoCo twin (`models/aero.xml`), 1 kHz control, RK4 at 1 ms.")
+             + _plant_text(recordings))
     L.append("")
     for case, desc in scenario_text.items():
         L.append(f"- **{case}**: {desc}")
     L.append("")
     L.append("## Tracking errors")
     L.append("")
-    L.append("RMS over the second half of each run (30-60 s), maximum over the whole run, in degrees; "
+    L.append(f"RMS over the second half of each run ({_windows_text(recordings)}), maximum over the whole run, "
+             "in degrees; "
              "error = reference minus the true angle.")
     L.append("")
     L.append(error_table(summaries))
@@ -134,22 +165,34 @@ def write_report(out: Path, summaries: dict, recordings: dict, figures: dict, ma
              f"{0.5 * (paper.Jy + paper.m * paper.l_cm ** 2):.4f} N·m on yaw at level pitch).")
     for case in ("case1", "case2"):
         s = summaries.get(case, {}).get("learning")
-        if s and s.get("final_disturbance_estimate"):
+        lrec = recordings.get(case, {}).get("learning")
+        imposed = (lrec.meta.get("disturbance") or {}) if lrec is not None else {}
+        if s and s.get("final_disturbance_estimate") and imposed.get("kind") == "acceleration":
             d = s["final_disturbance_estimate"]
             L.append(f"   In {case} the learned estimate ends at d̂ = ({d['pitch']:.4f}, {d['yaw']:.4f}) rad/s² "
-                     "(pitch, yaw) against the imposed 0.5; the difference is what the model mismatch between the "
-                     "twin and Eqs. (1)-(2) adds (the yaw torques' cos θ projection, see models/README.md).")
+                     f"(pitch, yaw) against the imposed ({imposed.get('pitch', 0.0):g}, {imposed.get('yaw', 0.0):g}); "
+                     + ("the difference is what the model mismatch between the twin and Eqs. (1)-(2) adds (the yaw "
+                        "torques' cos θ projection, see models/README.md)." if lrec.meta.get("plant") == "mujoco" else
+                        f"the plant is '{lrec.meta.get('plant')}', so the difference is not a model mismatch of the "
+                        "twin's: the estimate within this run's length."))
     L.append("2. **Parameter slips.** Table 1's D_p and D_y lost their leading \"0.\" in extraction and are read as "
              f"{paper.Dp} and {paper.Dy} N·m·s/rad (Quanser: {quanser.Dp}, {quanser.Dy}); the centrifugal term of a₂ "
              "uses m·l_cm² (the printed m·l_cm has the wrong units). Table 1 disagrees with Quanser's file on "
              f"J_y ({paper.Jy} vs {quanser.Jy} kg·m²) and K_py ({paper.Kpy} vs {quanser.Kpy} N·m/V); Cases I and II "
              "use Table 1 as printed.")
     s3 = summaries.get("case3", {})
-    if s3:
-        L.append("3. **Case III is an experiment in the paper.** Here it runs on the twin with Quanser's published "
-                 "parameters standing in for the hardware (with the pitch stiffness K_sp = "
-                 f"{quanser.Ksp} N·m/rad the paper's model lacks), the controllers believing Table 1, and the "
-                 "original AERO's encoders (2048/4096 counts per revolution) with rates differentiated and filtered. "
+    r3 = next(iter(recordings.get("case3", {}).values()), None)
+    if s3 and r3 is not None:
+        m3 = r3.meta
+        counts = (m3.get("realism") or {}).get("encoder_counts")
+        sensors = (f"encoders of {counts[0]}/{counts[1]} counts per revolution (pitch/yaw)" if counts
+                   else "exact angles (no encoder quantization)")
+        if (m3.get("realism") or {}).get("rate_from_encoder"):
+            sensors += " with rates differentiated and filtered"
+        L.append("3. **Case III is an experiment in the paper.** Here it runs on the twin with the parameter set "
+                 f"'{m3.get('params')}' standing in for the hardware (K_sp = "
+                 f"{(m3.get('params_values') or {}).get('Ksp', 'n/a')} N·m/rad; the paper's model has none), the "
+                 f"controllers believing '{m3.get('controller_params')}', and {sensors}. "
                  "The paper's hardware traces cannot be matched point by point; the comparison is qualitative.")
     # What the runs show.
     L.append("4. **What the runs show.**")
@@ -165,9 +208,11 @@ def write_report(out: Path, summaries: dict, recordings: dict, figures: dict, ma
                                                    for c, f in sat.items()))
         L.append(f"   - {case}: " + "; ".join(parts) + ".")
         rec = recordings.get(case, {}).get("lqr")
-        if rec is not None and case == "case2":
-            L.append(f"     LQR's mean pitch error over the last 10 s is {_tail_mean_error_deg(rec, 'err_theta'):.3f} "
-                     f"deg and yaw {_tail_mean_error_deg(rec, 'err_psi'):.3f} deg: Quanser's LQR has no integral "
+        if rec is not None and case == "case2" and rec.data.shape[0]:
+            tail = min(10.0, float(rec.t[-1] - rec.t[0]) / 2)
+            L.append(f"     LQR's mean pitch error over the last {tail:.3g} s is "
+                     f"{_tail_mean_error_deg(rec, 'err_theta', tail):.3f} deg and yaw "
+                     f"{_tail_mean_error_deg(rec, 'err_psi', tail):.3f} deg: Quanser's LQR has no integral "
                      "action, so gravity and the disturbance leave a steady offset.")
         lrec = recordings.get(case, {}).get("learning")
         if lrec is not None and lrec.meta.get("realism", {}).get("rate_from_encoder"):
