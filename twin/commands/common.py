@@ -72,6 +72,22 @@ def command_line() -> str:
     return "aero-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
+def clear_stale(out, written, files=()) -> None:
+    """After a command has written its outputs to ``out``: remove what an earlier run of it left there
+    and this one did not write (the paper's figures and ``files``), and say so.
+
+    The policy of every command with an ``--out`` directory: a reused directory is not refused; what
+    the command owns in it is replaced, and owned files this run did not write are removed once it
+    has finished (docs/cli.md). Other files are never touched.
+    """
+    from twin.core.outputs import remove_stale, stale_note
+    from twin.present.plots import KINDS
+
+    note = stale_note(remove_stale(out, [f"{k}.png" for k in KINDS] + list(files), written))
+    if note:
+        print(note)
+
+
 def add_video_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--video", action="store_true",
                    help=f"also replay {what} offscreen as H.264 MP4 (640x480, 30 fps, tracking camera, reference "

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, command_line)
+from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, clear_stale,
+                                  command_line)
 from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
@@ -56,9 +57,12 @@ def main(args) -> int:
         bar.close()
     summaries = {n: r.summary for n, r in results.items()}
     write_summary(summaries, out / "summary.json")
-    comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
+    figs = comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
     table = error_table({sc.name: summaries})
     (out / "table.md").write_text(table + "\n")
     print(table)
     print(f"wrote figures, table.md and summary.json in {out}")
+    written = [out / "summary.json", out / "table.md", *figs.values()] \
+        + ([] if args.no_log else [out / f"{n}.mcap" for n in names])
+    clear_stale(out, written, ("summary.json", "table.md") + tuple(f"{c}.mcap" for c in CONTROLLER_CHOICES))
     return 0

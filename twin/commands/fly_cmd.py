@@ -7,7 +7,7 @@ import signal
 import sys
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, seed
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario, clear_stale, seed
 from twin.core.outputs import out_dir
 from twin.sim.experiment import check_run
 from twin.io.mavlink.fly import fly_scenario
@@ -115,6 +115,8 @@ def main(args) -> int:
               + (f"; round trip p50 {rt['p50_ms']:.3f} ms, p99 {rt['p99_ms']:.3f} ms" if rt else "")
               + (f"; {link['held_measurements']} measurements held" if link["held_measurements"] else ""))
     print(f"wrote {out / 'summary.json'} and {len(figs)} figures in {out}")
+    clear_stale(out, [out / "summary.json", *figs.values()] + ([] if args.no_log else [out / "run.mcap"]),
+                ("summary.json", "run.mcap"))
     reported = s.get("link", {}).get("vehicle_reported") or {}
     if not args.quiet and {"LAT_P50", "LAT_P99"} <= reported.keys():
         print(f"vehicle-side command latency over its last second: p50 {reported['LAT_P50']:.3f} ms, "

@@ -46,6 +46,11 @@ def _render(args) -> int:
     from twin.present.render import CAMERA_TOPIC, add_camera_to_log, frame_count, loaded_opengl_platform, render_recording
     from twin.present.video import parse_size
 
+    from twin.core.outputs import check_suffix, out_file
+
+    into_log = check_suffix(args.output, {".mp4": "an H.264 video", ".mcap": "a copy of the log with the video"}) \
+        == ".mcap"
+    out_file(args.output)                 # its directory made (or refused in one sentence) before any rendering
     size = parse_size(args.size)
     recording = read_recording(args.file)
     bars = []
@@ -55,7 +60,6 @@ def _render(args) -> int:
             bars.append(Progress(total, f"render {args.output}", enabled=not args.quiet))
         bars[0].update(done)
 
-    into_log = args.output.lower().endswith(".mcap")
     options = dict(fps=args.fps, size=size, camera=args.camera, ghost=args.ghost, quality=args.quality,
                    progress=progress)
     start = time.monotonic()

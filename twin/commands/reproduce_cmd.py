@@ -96,4 +96,11 @@ def main(args) -> int:
             write_video(recordings[c]["learning"], out / c / "learning.mp4", args.quiet)
     report = write_report(out, summaries, recordings, figures, margins, time.monotonic() - start, texts)
     print(f"wrote {report} ({time.monotonic() - start:.1f} s)")
+    from twin.commands.common import clear_stale
+    for c in CASES:
+        d = out / c
+        written = [d / "summary.json", *figures[c].values()] + ([] if args.no_log else
+                                                                [d / f"{k}.mcap" for k in CONTROLLERS]) \
+            + ([d / "learning.mp4"] if args.video else [])
+        clear_stale(d, written, ("summary.json", "learning.mp4") + tuple(f"{k}.mcap" for k in CONTROLLERS))
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from twin.analysis.review import review_log
+from twin.commands.common import clear_stale
 
 
 def register(sub) -> None:
@@ -41,4 +42,5 @@ def main(args) -> int:
         same = "equals" if result.matches_stored else "DIFFERS from"
         print(f"the recomputed summary {same} the one the run stored in the log")
     print(f"wrote {result.summary_path} and {len(result.figures)} figures in {result.out_dir}")
+    clear_stale(result.out_dir, [result.summary_path, *result.figures], ("summary.json",))
     return 0

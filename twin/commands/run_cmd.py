@@ -6,12 +6,16 @@ import argparse
 
 from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario,
-                                  add_video_option, command_line, write_video)
+                                  add_video_option, clear_stale, command_line, write_video)
 from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
+
+
+#: The files 'run' writes in its --out directory besides the figures.
+RUN_FILES = ("summary.json", "run.mcap", "video.mp4")
 
 
 def register(sub) -> None:
@@ -55,10 +59,13 @@ def main(args) -> int:
     figs = paper_figures(res.recording, out, f"{sc.name}, {args.controller} ({args.plant})")
     s = res.summary
     print(f"{sc.name} {args.controller} on {args.plant}: RMS error (2nd half) pitch {s['rms_error_deg']['pitch']:.4f} deg, "
-          f"yaw {s['rms_error_deg']['yaw']:.4f} deg; max |V| {s['max_abs_voltage']['pitch']:.2f} / "
-          f"{s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall ({res.recording.meta['loop_engine']} loop)")
+          f"yaw {s['rms_error_deg']['yaw']:.4f} deg; max |V| pitch {s['max_abs_voltage']['pitch']:.2f} V, "
+          f"yaw {s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall ({res.recording.meta['loop_engine']} loop)")
     if args.video:
         write_video(res.recording, out / "video.mp4", args.quiet)
     logged = "" if args.no_log else f", the log {out / 'run.mcap'}"
     print(f"wrote {out / 'summary.json'}{logged} and {len(figs)} figures{' and video.mp4' if args.video else ''} in {out}")
+    written = [out / "summary.json", *figs.values()] + ([] if args.no_log else [out / "run.mcap"]) \
+        + ([out / "video.mp4"] if args.video else [])
+    clear_stale(out, written, RUN_FILES)
     return 0

@@ -49,6 +49,10 @@ def _snapshot(args) -> int:
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise UserError(f"--{name.replace('_', '-')} must be a finite angle in degrees, got {value}.")
+    from twin.core.outputs import check_suffix, out_file
+
+    check_suffix(args.output, {".png": "a PNG image"})
+    out_file(args.output)
     size = parse_size(args.size, even=False)
     ref = None
     if args.ref_pitch is not None or args.ref_yaw is not None:

@@ -1,4 +1,4 @@
-"""A progress display on stderr for long work: a bar on a terminal, sparse lines elsewhere."""
+"""A progress display on stderr for long work: a bar on a terminal, a line at the start and one at the end elsewhere."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import time
 class Progress:
     """Reports the fraction done of ``total`` units of work.
 
-    On a terminal it redraws one line; in a log (CI, a pipe) it prints a line every 10 %, so long
-    runs show life without flooding the output.
+    On a terminal it redraws one line; in a log (CI, a pipe) it prints one line when the work starts
+    and one when it ends (with the time it took), so a log shows what ran without ten lines a run.
 
     Parameters
     ----------
@@ -31,7 +31,7 @@ class Progress:
         self.enabled = enabled
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.start = time.monotonic()
-        self._last_decile = -1
+        self._started = False
         self._done = 0.0
         self.note = ""
 
@@ -46,21 +46,26 @@ class Progress:
         elapsed = time.monotonic() - self.start
         eta = elapsed / frac - elapsed if frac > 1e-6 else float("nan")
         if self.tty:
+            self._started = True
             width = 28
             filled = int(round(frac * width))
             bar = "#" * filled + "-" * (width - filled)
             eta_s = f"{eta:5.0f}s left" if eta == eta else "        "
             self.stream.write(f"\r{self.label} [{bar}] {100 * frac:5.1f}% {eta_s} {self.note[:40]:<40}")
             self.stream.flush()
-        else:
-            decile = int(frac * 10)
-            if decile > self._last_decile:
-                self._last_decile = decile
-                self.stream.write(f"{self.label}: {100 * frac:3.0f}% after {elapsed:.1f}s {self.note}\n")
-                self.stream.flush()
+        elif not self._started:
+            self._started = True
+            self.stream.write(f"{self.label}: started\n")
+            self.stream.flush()
 
     def close(self) -> None:
-        """Finish the display (a newline on a terminal)."""
-        if self.enabled and self.tty:
+        """Finish the display: a newline on a terminal, elsewhere the line that says how far it got and how long it took."""
+        if not self.enabled or not self._started:
+            return                  # nothing was shown (the work never began): nothing to finish
+        if self.tty:
             self.stream.write("\n")
-            self.stream.flush()
+        else:
+            elapsed = time.monotonic() - self.start
+            done = "done" if self._done >= self.total else f"stopped at {100 * self._done / self.total:.0f}%"
+            self.stream.write(f"{self.label}: {done} after {elapsed:.1f} s {self.note}".rstrip() + "\n")
+        self.stream.flush()
