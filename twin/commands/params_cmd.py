@@ -13,8 +13,8 @@ def register(sub) -> None:
         description="Show a parameter set with the source of every number, or validate a user's TOML file. "
                     f"Built-in sets: {', '.join(params.BUILTIN)}.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Examples:\n  aero-twin params show quanser\n  aero-twin params save paper -o mine.toml\n"
-               "  aero-twin params check mine.toml",
+        epilog="Examples:\n  aero-twin params show quanser\n  aero-twin params save paper -o my-params.toml\n"
+               "  aero-twin params check my-params.toml",
     )
     ps = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
     show = ps.add_parser("show", help="print a set with units and sources")

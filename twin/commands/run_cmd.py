@@ -30,7 +30,7 @@ def register(sub) -> None:
         epilog="Examples:\n"
                "  aero-twin run --scenario case1 --out out/case1\n"
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
-               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine",
+               "  aero-twin run --scenario my-scenario.toml --params my-params.toml --controller-params estimated --out out/mine",
     )
     add_scenario(p)
     p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
