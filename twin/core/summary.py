@@ -30,6 +30,11 @@ def _f(x) -> float:
     return x if math.isfinite(x) else None
 
 
+def max_abs_voltage(rec: Recording) -> dict:
+    """The largest applied voltage magnitude per rotor, V (``v_p`` pitch, ``v_y`` yaw)."""
+    return {"pitch": _f(np.max(np.abs(rec["v_p"]))), "yaw": _f(np.max(np.abs(rec["v_y"])))}
+
+
 def summarize(rec: Recording, wall_time_s: float | None = None) -> dict:
     """The summary of a run.
 
@@ -59,8 +64,7 @@ def summarize(rec: Recording, wall_time_s: float | None = None) -> dict:
     half = err[n // 2:]
     out["rms_error_deg"] = _axes(lambda i: _f(deg(math.sqrt(float(np.mean(half[:, i] ** 2))))))
     out["max_abs_error_deg"] = _axes(lambda i: _f(deg(float(np.max(np.abs(err[:, i]))))))
-    v = np.stack([rec["v_p"], rec["v_y"]], axis=1)
-    out["max_abs_voltage"] = _axes(lambda i: _f(np.max(np.abs(v[:, i]))))
+    out["max_abs_voltage"] = max_abs_voltage(rec)
     v_max = float(meta.get("v_max", 24.0))
     cmd = np.stack([rec["v_cmd_p"], rec["v_cmd_y"]], axis=1)
     out["saturation_fraction"] = _f(np.mean(np.any(np.abs(cmd) >= v_max * (1 - 1e-12), axis=1)))
@@ -110,8 +114,7 @@ def summarize_vehicle(rec: Recording, counters: dict | None = None) -> dict:
             y = rec["meas_" + ch] if np.all(np.isnan(y)) else y
             return _f(deg(float(np.nanmax(np.abs(y))))) if np.any(np.isfinite(y)) else None
         out["max_abs_angle_deg"] = {"pitch": angle("theta"), "yaw": angle("psi")}
-        v = np.stack([rec["v_p"], rec["v_y"]], axis=1)
-        out["max_abs_voltage"] = _axes(lambda i: _f(np.max(np.abs(v[:, i]))))
+        out["max_abs_voltage"] = max_abs_voltage(rec)
     out["failsafes"] = [text for _, _, text in rec.events if text.startswith("FAILSAFE")]
     if counters:
         out["counters"] = counters

@@ -15,7 +15,7 @@ from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
 from twin.core.errors import UserError
-from twin.sim.loop import run_loop
+from twin.sim.loop import run_loop, step_count
 from twin.plants.registry import make_plant
 from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
@@ -111,7 +111,7 @@ def check_duration(duration: float | None, sc: Scenario, where: str = "--duratio
         return
     if not (math.isfinite(duration) and 0 < duration < MAX_DURATION_S):
         raise UserError(f"{where} must be a positive number of seconds below {MAX_DURATION_S:g}, got {duration:g}.")
-    if int(round(duration / sc.control_period)) < 1:
+    if step_count(duration, sc.control_period) < 1:
         raise UserError(f"{where} {duration:g} s is shorter than one control period of scenario '{sc.name}' "
                         f"({sc.control_period:g} s at {sc.control_rate_hz:g} Hz); give at least "
                         f"{sc.control_period:g} s.")

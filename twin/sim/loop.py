@@ -64,6 +64,11 @@ class LoopResult:
     summary: dict | None = None
 
 
+def step_count(duration: float, control_period: float) -> int:
+    """How many control steps a run of ``duration`` seconds takes (the one rounding every caller uses)."""
+    return int(round(duration / control_period))
+
+
 def run_loop(plant, controller, reference, duration: float, *, initial_state=None,
              recorders: Sequence = (), meta: dict | None = None,
              progress: Callable[[float], None] | None = None, engine: str = "auto") -> LoopResult:
@@ -102,8 +107,8 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
         the plant has been told to stop).
     """
     dt = plant.control_period
-    n = int(round(duration / dt))
-    if n < 1 or not math.isfinite(duration):
+    n = step_count(duration, dt) if math.isfinite(duration) else 0
+    if n < 1:
         raise ValueError(f"duration {duration} s is shorter than one control period ({dt} s)")
     memory = MemoryRecorder(expected_steps=n)
     all_rec = [memory, *recorders]

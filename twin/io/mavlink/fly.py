@@ -120,7 +120,7 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
                  connect_timeout_s: float = 5.0, accept_vehicle_params: bool = False) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
 
-    The vehicle says what it is (:func:`twin.mavlink.settings.read_identity`): the record names the
+    The vehicle says what it is (:func:`twin.io.mavlink.settings.read_identity`): the record names the
     plant's parameter set the vehicle reports (or "the real stand"), never the scenario's unchecked.
     A simulated vehicle whose set differs from the scenario's is refused unless
     ``accept_vehicle_params``; then the run goes ahead and its record names the vehicle's set.
