@@ -60,6 +60,12 @@ def main(args) -> int:
         v = validate.validate(n=args.samples, seed=args.seed, profile_duration=args.profile_duration, cases=cases,
                               case_duration=args.case_duration, controller=args.controller, progress=say)
     doc = validate.write_report(v, out)
+    from twin.core.outputs import remove_stale, stale_note
+
+    owned = ["report.md", "report.json", "instantaneous.png", "convergence.png", "closed_loop.png", "limits.png"]
+    owned += [p.name for p in out.glob("trajectory_*.png")]
+    note = stale_note(remove_stale(out, owned, [out / "report.md", out / "report.json",
+                                                *(out / f for f in doc["figures"])]))
     inst = doc["instantaneous"]
     failed = [c["name"] for c in doc["checks"] if not c["pass"]]
     print(f"validation {'PASS' if doc['pass'] else 'FAIL'}: {len(doc['checks']) - len(failed)} of "
@@ -68,4 +74,6 @@ def main(args) -> int:
     if failed:
         print("failed: " + ", ".join(failed))
     print(f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(doc['figures'])} figures in {out}")
+    if note:
+        print(note)
     return 0 if doc["pass"] else 1
