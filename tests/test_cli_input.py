@@ -384,7 +384,11 @@ def test_the_readme_quotes_the_mujoco_that_setup_installs():
     spec = m.group(1)
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert f'"{spec}"' in pyproject, spec                       # the requirement setup installs from
-    # the quoted version is the newest one setup installed when the line was written: it satisfies the spec
-    from packaging.specifiers import SpecifierSet
-    assert m.group(2) in SpecifierSet(spec.removeprefix("mujoco"))
-    assert mujoco.__version__ in SpecifierSet(spec.removeprefix("mujoco"))
+    # the quoted version is the one setup installed when the line was written: it satisfies the requirement,
+    # and so does the one installed here (a requirement the README misquotes would fail one of the two)
+    assert spec.startswith("mujoco>="), spec
+
+    def version(text):
+        return tuple(int(x) for x in re.findall(r"\d+", text)[:3])
+    floor = version(spec)
+    assert version(m.group(2)) >= floor and version(mujoco.__version__) >= floor
