@@ -24,7 +24,9 @@ def register(sub) -> None:
         "fly", help="run a controller against a MAVLink vehicle (the twin or the real AERO)",
         description="Connect to an 'aero-twin vehicle', set the scenario's disturbance and sensor realism on a "
                     "simulated one, reset, arm, run the scenario with the chosen controller, disarm; write "
-                    "DIR/summary.json (as 'run' does, plus the link's timing) and the paper's figures. The "
+                    "DIR/summary.json (as 'run' does, plus the link's timing and what the vehicle said it is) and "
+                    "the paper's figures. A simulated vehicle must simulate the scenario's parameter set (its "
+                    "read-only PLANT_* parameters say which); another is refused unless --accept-vehicle-params. The "
                     "controller is MAVLink component 191 of system 1 and serves its gains, desired gains and "
                     "learning rates as parameters while it runs.",
         formatter_class=argparse.RawDescriptionHelpFormatter,

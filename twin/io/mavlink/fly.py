@@ -4,7 +4,9 @@ The same scenario, the same controller built the same way (:func:`twin.sim.exper
 the same loop (:func:`twin.sim.loop.run_loop`), the same summary (:func:`twin.core.summary.summarize`) and
 figures: only the plant is a :class:`~twin.io.mavlink.remote_plant.RemotePlant`. Before the run the
 scenario's disturbance and sensor realism are set on a simulated vehicle through its parameters, so
-a lockstep twin reproduces ``run`` of the same scenario.
+a lockstep twin reproduces ``run`` of the same scenario; the vehicle's read-only ``PLANT_*``
+parameters say which plant and parameter set it simulates (or that it is the real stand), and that,
+not the scenario's wish, is what the run's record names (:func:`vehicle_params_check`).
 """
 
 from __future__ import annotations
