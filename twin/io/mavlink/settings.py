@@ -114,6 +114,12 @@ def identity_of(v) -> VehicleIdentity:
     return VehicleIdentity(kind if kind in PLANT_KINDS else "unknown", getattr(v.plant, "params", None))
 
 
+def identity_log_meta(v) -> dict:
+    """What vehicle ``v``'s own log says of its plant: backend, parameter set and values (docs/mavlink.md §5)."""
+    ident = identity_of(v).meta()
+    return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"]}
+
+
 def read_identity(values: dict[str, float]) -> VehicleIdentity:
     """The identity in a vehicle's parameter list ``values`` (name -> float, as read over MAVLink)."""
     code = values.get("PLANT_KIND")

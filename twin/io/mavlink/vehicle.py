@@ -43,7 +43,7 @@ from twin.io.mavlink.frames import Frame
 from twin.io.mavlink.links import Channel, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
-from twin.io.mavlink.settings import identity_of, vehicle_table
+from twin.io.mavlink.settings import identity_log_meta, vehicle_table
 from twin.io.mavlink.stats import LOG_CHANNELS, MAX_SAMPLES, TickTrace, VehicleStats
 from twin.io.mavlink.watchdog import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S, CommandWatchdog,
                                    HeartbeatMonitor)
@@ -59,12 +59,6 @@ REJECT_TEXT_INTERVAL_S = 1.0
 STAMP_MEMORY = 512
 _COMMAND_ID = mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
 _OWN_SYS, _OWN_COMP = P.VEHICLE_ID
-
-
-def _identity_meta(v) -> dict:
-    """What the vehicle's log says of its plant (backend, parameter set and values; docs/mavlink.md §5)."""
-    ident = identity_of(v).meta()
-    return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"]}
 
 
 class Vehicle:
@@ -547,7 +541,7 @@ class Vehicle:
         if self.recorder is not None:
             self.recorder.begin(list(LOG_CHANNELS), {
                 "source": "aero-twin vehicle", "vehicle_mode": self.mode, "control_rate_hz": 1.0 / self.control_period,
-                "simulated": self.simulated, "v_max": self.volt_max, **_identity_meta(self)})
+                "simulated": self.simulated, "v_max": self.volt_max, **identity_log_meta(self)})
         self._next_tick = start + self.control_period
         self.notify(mavlink.MAV_SEVERITY_INFO,
                     f"aero-twin {self.mode} {1.0 / self.control_period:g} Hz disarmed")
