@@ -7,9 +7,11 @@ import argparse
 from twin.core import params
 
 from twin.sim import scenarios
+from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
-CONTROLLER_CHOICES = ("learning", "pid", "lqr")
+#: ``--controller`` choices: the registered controllers.
+CONTROLLER_CHOICES = CONTROLLER_NAMES
 
 
 class OneLineParser(argparse.ArgumentParser):

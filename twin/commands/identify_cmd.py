@@ -11,6 +11,7 @@ from twin.analysis import identify
 
 from twin.core import params
 from twin.core.errors import UserError
+from twin.plants.registry import KINDS as PLANT_KINDS
 
 
 def register(sub) -> None:
@@ -44,7 +45,7 @@ def register(sub) -> None:
 def _truth(meta: dict):
     """The plant's parameters a simulated run recorded (None for a hardware log)."""
     vals = meta.get("params_values") if isinstance(meta, dict) else None
-    simulated = meta.get("plant") in ("mujoco", "analytic") or (meta.get("vehicle") or {}).get("simulated")
+    simulated = meta.get("plant") in PLANT_KINDS or (meta.get("vehicle") or {}).get("simulated")
     if not isinstance(vals, dict) or not simulated:
         return None
     out = dict(vals)
