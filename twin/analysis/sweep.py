@@ -20,6 +20,12 @@ Outputs in ``--out``: ``draws.csv`` (one row per draw: the varied values in SI u
 figures of :func:`twin.sim.batch.run_batch`), ``summary.json`` (the set-up, statistics of every figure,
 the worst draws), ``error_distribution.png``, ``worst_draws.png`` (the error histories of the worst
 draws, re-run one by one through :func:`twin.sim.loop.run_loop`) and ``error_vs_parameters.png``.
+
+A draw *fails* when its commanded voltage or its state becomes non-finite (or MuJoCo resets an
+unstable state): its RMS figures are NaN in the table and left out of the statistics, and
+``summary.json`` counts the failures with the reason and their times (``failures``). A sweep in
+which every draw fails has nothing to summarize: ``aero-twin sweep`` refuses it in one sentence
+(:func:`check_some_ran`) and writes nothing.
 """
 
 from __future__ import annotations
