@@ -28,8 +28,9 @@ Two decisions differ from the equations as printed (see ``../shared/paper/NOTES.
 disturbance ``d`` of Eq. (7) is an angular acceleration; a plant turns it into
 ``tau = (a1 d_p, b1 d_y)``.
 
-The integrator's error against a high-order reference is measured in ``tests/test_analytic.py`` and
-quoted in docs/validation.md.
+Integration: classical RK4 with the input held over the step (:func:`rk4_step`), fourth order; at
+the twin's 1 ms step its error is at round-off (docs/validation.md, "Integrator error of the
+analytic model", has the figures and the command; ``tests/test_analytic.py`` checks the order).
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ class RunResult:
 
 def controller_for(sc: Scenario, name: str, belief, control_period: float):
     """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
-    controller = make_controller(name, belief, control_period, learning=sc.learning)
+    controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")
