@@ -7,8 +7,9 @@ import signal
 import sys
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
+from twin.commands.common import CONTROLLER_CHOICES, add_scenario, clear_stale, seed
 from twin.core.outputs import out_dir
+from twin.sim.experiment import check_run
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
 from twin.io.mavlink.signing import load_key
@@ -23,7 +24,9 @@ def register(sub) -> None:
         "fly", help="run a controller against a MAVLink vehicle (the twin or the real AERO)",
         description="Connect to an 'aero-twin vehicle', set the scenario's disturbance and sensor realism on a "
                     "simulated one, reset, arm, run the scenario with the chosen controller, disarm; write "
-                    "DIR/summary.json (as 'run' does, plus the link's timing) and the paper's figures. The "
+                    "DIR/summary.json (as 'run' does, plus the link's timing and what the vehicle said it is) and "
+                    "the paper's figures. A simulated vehicle must simulate the scenario's parameter set (its "
+                    "read-only PLANT_* parameters say which); another is refused unless --accept-vehicle-params. The "
                     "controller is MAVLink component 191 of system 1 and serves its gains, desired gains and "
                     "learning rates as parameters while it runs.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -40,9 +43,12 @@ def register(sub) -> None:
     p.add_argument("--controller-params", default=None, metavar="NAME|FILE",
                    help="the parameters the controller believes (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of a simulated vehicle's sensor noise")
+    p.add_argument("--seed", type=seed, default=None, metavar="N", help="seed of a simulated vehicle's sensor noise")
     p.add_argument("--realistic-sensors", action="store_true",
                    help="encoder quantization and differentiated rates on a simulated vehicle")
+    p.add_argument("--accept-vehicle-params", action="store_true",
+                   help="fly a simulated vehicle whose parameter set differs from the scenario's (refused "
+                        "otherwise) and label the result with the vehicle's set")
     p.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (as the vehicle's)")
     p.add_argument("--no-log", action="store_true", help="do not write DIR/run.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress display")
@@ -63,8 +69,8 @@ def _recorders(args, out):
 
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
-    check_duration(args.duration)
     sc = scenarios.load(args.scenario)
+    check_run(sc, controller_params=args.controller_params, duration=args.duration)
     key = load_key(args.signing_key) if args.signing_key else None
     out = out_dir(args.out)
     bar = Progress(1.0, f"{sc.name} {args.controller} over {args.connect}", enabled=not args.quiet)
@@ -79,7 +85,8 @@ def main(args) -> int:
         res = fly_scenario(sc, args.controller, args.connect, controller_params=args.controller_params,
                            duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, key=key,
-                           recorders=_recorders(args, out), progress=bar.update, log=log)
+                           recorders=_recorders(args, out), progress=bar.update, log=log,
+                           accept_vehicle_params=args.accept_vehicle_params)
     except VehicleStopped as exc:
         res = getattr(exc, "result", None)
         if res is None:
@@ -102,12 +109,16 @@ def main(args) -> int:
     if "rms_error_deg" in s:
         link = s["link"]
         rt = link.get("round_trip")
-        print(f"{sc.name} {args.controller} over MAVLink ({link['mode']}): RMS error (2nd half) pitch "
+        v = s.get("vehicle") or {}
+        print(f"{sc.name} {args.controller} over MAVLink ({link['mode']}) on {v.get('backend', 'a vehicle')} "
+              f"with {s.get('params')}: RMS error (2nd half) pitch "
               f"{s['rms_error_deg']['pitch']:.4f} deg, yaw {s['rms_error_deg']['yaw']:.4f} deg; "
               f"{s['steps']} steps in {s['wall_time_s'] or float('nan'):.2f} s wall"
               + (f"; round trip p50 {rt['p50_ms']:.3f} ms, p99 {rt['p99_ms']:.3f} ms" if rt else "")
               + (f"; {link['held_measurements']} measurements held" if link["held_measurements"] else ""))
     print(f"wrote {out / 'summary.json'} and {len(figs)} figures in {out}")
+    clear_stale(out, [out / "summary.json", *figs.values()] + ([] if args.no_log else [out / "run.mcap"]),
+                ("summary.json", "run.mcap"))
     reported = s.get("link", {}).get("vehicle_reported") or {}
     if not args.quiet and {"LAT_P50", "LAT_P99"} <= reported.keys():
         print(f"vehicle-side command latency over its last second: p50 {reported['LAT_P50']:.3f} ms, "

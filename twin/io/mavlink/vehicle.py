@@ -43,7 +43,7 @@ from twin.io.mavlink.frames import Frame
 from twin.io.mavlink.links import Channel, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
-from twin.io.mavlink.settings import vehicle_table
+from twin.io.mavlink.settings import identity_log_meta, vehicle_table
 from twin.io.mavlink.stats import LOG_CHANNELS, MAX_SAMPLES, TickTrace, VehicleStats
 from twin.io.mavlink.watchdog import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S, CommandWatchdog,
                                    HeartbeatMonitor)
@@ -541,7 +541,7 @@ class Vehicle:
         if self.recorder is not None:
             self.recorder.begin(list(LOG_CHANNELS), {
                 "source": "aero-twin vehicle", "vehicle_mode": self.mode, "control_rate_hz": 1.0 / self.control_period,
-                "simulated": self.simulated, "v_max": self.volt_max})
+                "simulated": self.simulated, "v_max": self.volt_max, **identity_log_meta(self)})
         self._next_tick = start + self.control_period
         self.notify(mavlink.MAV_SEVERITY_INFO,
                     f"aero-twin {self.mode} {1.0 / self.control_period:g} Hz disarmed")
