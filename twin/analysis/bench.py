@@ -340,7 +340,7 @@ def controller_updates(seconds: float, repeats: int) -> dict:
     for name in NAMES:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ctrl = make_controller(name, belief, sc.control_period, learning=sc.learning)
+            ctrl = make_controller(name, belief, sc.control_period, sc.config_for(name))
         best = math.inf
         for _ in range(repeats):
             ctrl.reset()

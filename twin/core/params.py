@@ -37,7 +37,7 @@ import numpy as np
 import tomli_w
 
 from twin.core.errors import UserError
-from twin.core.tomlfiles import read_document
+from twin.core.tomlfiles import number, read_document, table, text
 
 #: Parameter names in file order, with their SI units.
 UNITS: dict[str, str] = {
@@ -377,47 +377,27 @@ def from_dict(doc: dict, where: str, name: str) -> ParamSet:
     The document has a ``[values]`` table with every field of :data:`FIELDS`, optional top-level
     ``name`` and ``description`` strings, and an optional ``[sources]`` table of strings.
     """
-    allowed_top = {"name", "description", "values", "sources", "rotor"}
-    for k in doc:
-        if k not in allowed_top:
-            raise UserError(
-                f"{where}: unknown top-level key '{k}' (expected name, description, [values], [sources], [rotor])."
-            )
-    values = doc.get("values")
-    if not isinstance(values, dict):
-        raise UserError(f"{where}: missing table [values] with the parameters {', '.join(FIELDS)}.")
-    for k in values:
-        if k not in UNITS and k not in STAND_UNITS:
-            raise UserError(f"{where}: unknown field 'values.{k}' (known: {', '.join(FIELDS + STAND_FIELDS)}).")
-    kwargs = {}
-    for k in FIELDS:
-        if k not in values:
-            raise UserError(f"{where}: missing field 'values.{k}' ({MEANING[k]}, {UNITS[k]}).")
-        v = values[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise UserError(f"{where}: field 'values.{k}' must be a number in {UNITS[k]}, got {type(v).__name__} {v!r}.")
-        kwargs[k] = float(v)
+    table(doc, where, ("name", "description", "values", "sources", "rotor"), what="top-level key",
+          listing="expected name, description, [values], [sources], [rotor]")
+    values = table(doc, where, FIELDS + STAND_FIELDS, key="values",
+                   required=f"with the parameters {', '.join(FIELDS)}")
+    kwargs = {k: number(values, k, where, finite=False, unit=UNITS[k], hint=f"{MEANING[k]}, {UNITS[k]}",
+                        path="values") for k in FIELDS}
     for k in STAND_FIELDS:
         if k in values:
-            v = values[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise UserError(f"{where}: field 'values.{k}' must be a number in {STAND_UNITS[k]}, got {v!r}.")
-            kwargs[k] = float(v)
+            kwargs[k] = number(values, k, where, finite=False, unit=STAND_UNITS[k], path="values")
     kwargs.update(_rotors_from_dict(doc.get("rotor"), where))
     for key in ("name", "description"):
-        if key in doc and not isinstance(doc[key], str):
-            raise UserError(f"{where}: field '{key}' must be a string.")
+        text(doc, key, where)
     sources = doc.get("sources", {})
     if not isinstance(sources, dict) or any(not isinstance(s, str) for s in sources.values()):
         raise UserError(f"{where}: [sources] must be a table of strings, one per field.")
-    known = set(UNITS) | set(STAND_UNITS) | {f"{w}.{k}" for w in ROTORS for k in ROTOR_UNITS}
-    for k in sources:
-        if k not in known:
-            raise UserError(f"{where}: unknown field 'sources.{k}' (known: {', '.join(FIELDS + STAND_FIELDS)}, "
-                            f"main.R ... tail.spin).")
+    rotor_names = tuple(f"{w}.{k}" for w in ROTORS for k in ROTOR_FIELDS)
+    table(doc, where, FIELDS + STAND_FIELDS + rotor_names, key="sources",
+          listing=f"known: {', '.join(FIELDS + STAND_FIELDS)}, main.R ... tail.spin")
     present = list(FIELDS) + [k for k in STAND_FIELDS if k in values]
     if "main" in kwargs:
-        present += [f"{w}.{k}" for w in ROTORS for k in ROTOR_FIELDS]
+        present += list(rotor_names)
     src = {k: sources.get(k, f"user file {where}") for k in present}
     p = ParamSet(name=doc.get("name", name), description=doc.get("description", ""), sources=src, **kwargs)
     validate(p, where)
