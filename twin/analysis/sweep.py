@@ -46,7 +46,7 @@ import numpy as np
 
 from twin.core import params as paramsets
 from twin.core.errors import UserError
-from twin.core.params import FIELDS, UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS, ParamSet
 from twin.sim.scenarios import Scenario
 
 EXECUTORS = ("local", "ray")
@@ -57,7 +57,7 @@ ENGINES = ("auto", "batch", "compiled")
 FIGURES = ("rms_error_deg_total", "rms_error_deg_pitch", "rms_error_deg_yaw", "max_abs_error_deg_pitch",
            "max_abs_error_deg_yaw", "max_abs_voltage_pitch", "max_abs_voltage_yaw", "saturation_fraction",
            "failed", "fail_time_s")
-_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([^%\s]+)\s*%\s*$")
+_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)?)\s*=\s*([^%\s]+)\s*%\s*$")
 
 
 @dataclass(frozen=True)
@@ -88,8 +88,9 @@ def parse_vary(text: str) -> Variation:
     if not m:
         raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20%.")
     name, pct = m.group(1), m.group(2)
-    if name not in FIELDS:
-        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(FIELDS)}).")
+    if name not in UNITS:
+        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(k for k in UNITS if '.' not in k)}"
+                        f", and for a rotor-fidelity set main.R ... tail.kd_rev).")
     try:
         value = float(pct)
     except ValueError:
@@ -114,13 +115,16 @@ def draw_values(nominal: ParamSet, variations: list[Variation], n: int, seed: in
     for v in variations:
         if names.count(v.name) > 1:
             raise UserError(f"--vary names '{v.name}' more than once.")
-        if getattr(nominal, v.name) == 0.0:
+        if v.name not in nominal.flat_values():
+            raise UserError(f"--vary {v.name}: the '{nominal.name}' set has no such number (it is of "
+                            f"{nominal.fidelity} fidelity).")
+        if nominal.flat_values()[v.name] == 0.0:
             raise UserError(f"--vary {v.name}: its nominal value in the '{nominal.name}' set is 0, "
                             f"so a percentage of it varies nothing.")
     rng = np.random.default_rng(seed)
     out = np.empty((n, len(variations)))
     for j, v in enumerate(variations):
-        out[:, j] = getattr(nominal, v.name) * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
+        out[:, j] = nominal.flat_values()[v.name] * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
     return out
 
 
@@ -138,7 +142,7 @@ def draw_sets(nominal: ParamSet, variations: list[Variation], values: np.ndarray
     for i, row in enumerate(values):
         changes = {v.name: float(x) for v, x in zip(variations, row)}
         try:
-            p = nominal.replace(**changes)
+            p = nominal.replace_flat(changes)
             if plant == "mujoco":
                 side_inertia(p)
         except UserError as exc:
@@ -402,8 +406,14 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}.")
+    explicit = engine
     engine = resolve_engine(engine)
     nominal = paramsets.load(params or sc.params)
+    if nominal.fidelity == "rotor":
+        if explicit == "batch":
+            raise UserError(f"--engine batch runs the paper-fidelity model only, and '{nominal.name}' is a rotor-fidelity "
+                            f"set (the stand model); use --engine compiled or auto.")
+        engine = "compiled"   # single runs: the compiled loop on the MuJoCo stand twin, Python on the analytic one
     belief = paramsets.load(controller_params or sc.controller_params)
     duration = float(duration or sc.duration_s)
     values = draw_values(nominal, variations, n, seed)
@@ -501,7 +511,7 @@ def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, 
     return {
         "scenario": sc.name, "controller": controller, "plant": plant, "params": nominal.name,
         "controller_params": belief.name, "duration_s": duration, "n": int(n), "seed": int(seed),
-        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": getattr(nominal, v.name),
+        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": nominal.flat_values()[v.name],
                           "unit": UNITS[v.name], "min_drawn": float(values[:, j].min()),
                           "max_drawn": float(values[:, j].max())} for j, v in enumerate(variations)},
         "executor": executor, "workers": workers, "wall_time_s": wall,

@@ -82,7 +82,9 @@ def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief, par
         "controller": controller.name,
         "plant": plant_kind,
         "params": true_params.name if true_params is not None else params_name,
-        "params_values": true_params.values() if true_params is not None else None,
+        "params_values": None if true_params is None else (
+            true_params.values() if true_params.fidelity == "ideal" else true_params.flat_values()),
+        "params_fidelity": None if true_params is None else true_params.fidelity,
         "controller_params": belief.name,
         "controller_params_values": belief.values(),
         "controller_config": controller.config_dict(),

@@ -22,7 +22,8 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.recording import MemoryRecorder, Recording, record_block
 from twin.core.summary import summarize
-from twin.sim.rows import BASE_CHANNELS, base_row, channels  # noqa: F401  (BASE_CHANNELS: re-exported)
+from twin.sim.rows import BASE_CHANNELS, ROTOR_CHANNELS, base_row, channels  # noqa: F401  (re-exported)
+
 
 @dataclass
 class LoopResult:
@@ -103,7 +104,7 @@ def run_loop(plant, controller, reference, duration: float, *, initial_state=Non
     reason = _why_not_compiled(engine, plant, controller, reference)
     controller.reset()
     m = plant.reset(initial_state)
-    names = channels(controller)
+    names = channels(controller, rotors=m.rotor_speeds is not None)
     compiled = None if reason else _compiled_loop(engine, plant, controller, reference, m, len(names))
     meta["loop_engine"] = "compiled" if compiled is not None else "python"
     for r in all_rec:
@@ -232,7 +233,7 @@ def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorde
             applied = [min(max(v, -v_max), v_max) for v in vc]
         dist = m_next.disturbance.tolist() if m_next.disturbance is not None else nan2
         row[:] = base_row(t, state, m.angles.tolist(), m.rates.tolist(), (r0, r1, r2), err, vc, applied, dist) \
-            + list(internals.values())
+            + list(internals.values()) + ([] if m.rotor_speeds is None else m.rotor_speeds.tolist())
         for r in recorders:
             r.record(row)
 
