@@ -32,6 +32,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
     Microseconds per ``update()`` of each controller, replaying the measurements of a Case I run.
 ``mavlink_lockstep_realtime_factor`` (>= 10), ``mavlink_realtime_p99_latency_ms`` (<= 2)
     From :mod:`twin.mavlink.bench` (a vehicle process on loopback).
+``mavlink_lockstep_floor_us``, ``mavlink_bridge_us_per_step``, ``mavlink_bridge_over_floor`` (<= 3)
+    From the same lockstep run as the factor: the raw two-process UDP round trip measured around
+    it, the bridge's measured cost per step (the step minus the plant's and the controller's
+    compute), their ratio; ``mavlink_lockstep_verdict`` says in a sentence whether 10x is met,
+    missed, or ruled out by the floor itself (with both numbers).
 ``render_fps`` (>= 60)
     From :func:`twin.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
 
@@ -61,7 +66,10 @@ TARGETS = {
     "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
     "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
     "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
+    "mavlink_bridge_over_floor": ("<=", 3.0),
 }
+#: The parts of the benchmark, for ``run_bench(only=...)`` (``aero-twin bench --only``).
+SECTIONS = ("single", "peer", "batch", "controllers", "mavlink", "render")
 
 
 def machine() -> dict:
@@ -383,6 +391,12 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
             chosen = best(runs, key=lambda d: d[field_name])
             figures[key] = chosen[field_name]
             details[fn] = dict(chosen, runs=[d[field_name] for d in runs], failed_runs=failures)
+            if fn == "lockstep_realtime_factor":
+                # the floor and the bridge of the chosen run: measured in the same run, so their ratio holds
+                figures["mavlink_lockstep_floor_us"] = chosen.get("mavlink_lockstep_floor_us")
+                figures["mavlink_bridge_us_per_step"] = chosen.get("bridge_us_per_step")
+                figures["mavlink_bridge_over_floor"] = chosen.get("bridge_over_floor")
+                figures["mavlink_lockstep_verdict"] = chosen.get("verdict")
         else:
             figures[key] = None
             missing[key] = "; ".join(failures) or f"{fn}() did not run"
@@ -407,8 +421,11 @@ def render(seconds: float) -> tuple[float | None, dict, str | None]:
 
 
 # -- the whole benchmark -----------------------------------------------------------------------------
-def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, only=None) -> dict:
     """Measure every figure; ``quick`` shortens each (a smoke run: the figures are then rough).
+
+    ``only``: a sequence of :data:`SECTIONS` to measure (default: all); the others are left out of
+    the document.
 
     Returns
     -------
@@ -424,43 +441,56 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     details: dict = {}
     start = time.perf_counter()
 
-    say(f"single run: {seconds:g} s of Case I on MuJoCo, bare / plain / logged, {repeats}x")
-    s = single_run(seconds, repeats)
-    details["single_run"] = s
-    out["single_run_ratio"] = s["single_run_ratio"]
-    out["logging_overhead"] = s["logging_overhead"]
+    want = set(SECTIONS if only is None else only)
+    unknown = want - set(SECTIONS)
+    if unknown:
+        raise UserError(f"bench: no section {', '.join(sorted(unknown))}; the sections are {', '.join(SECTIONS)}.")
+    if "single" in want:
+        say(f"single run: {seconds:g} s of Case I on MuJoCo, bare / plain / logged, {repeats}x")
+        s = single_run(seconds, repeats)
+        details["single_run"] = s
+        out["single_run_ratio"] = s["single_run_ratio"]
+        out["logging_overhead"] = s["logging_overhead"]
 
-    say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
-    p = peer(seconds, repeats)
-    details["peer"] = p
-    out["peer_speedup"] = p["peer_speedup"]
+    if "peer" in want:
+        say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
+        p = peer(seconds, repeats)
+        details["peer"] = p
+        out["peer_speedup"] = p["peer_speedup"]
 
-    steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
-    say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
-    b = batch(steps_by_n, repeats)
-    details["batch"] = b
-    out["batch_efficiency"] = b["batch_efficiency"]
-    out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
+    if "batch" in want:
+        steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
+        say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
+        b = batch(steps_by_n, repeats)
+        details["batch"] = b
+        out["batch_efficiency"] = b["batch_efficiency"]
+        out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
 
-    say("controllers: update() over a Case I run")
-    out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
+    if "controllers" in want:
+        say("controllers: update() over a Case I run")
+        out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
 
-    say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
-    mv, missing = mavlink(2.0 if quick else 10.0, repeats)
-    details["mavlink"] = mv.pop("_details", {})
-    out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
-    out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
-    unavailable.update(missing)
+    if "mavlink" in want:
+        say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
+        mv, missing = mavlink(2.0 if quick else 10.0, repeats)
+        details["mavlink"] = mv.pop("_details", {})
+        out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
+        out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
+        for key in ("mavlink_lockstep_floor_us", "mavlink_bridge_us_per_step", "mavlink_bridge_over_floor",
+                    "mavlink_lockstep_verdict"):
+            out[key] = mv.get(key)
+        unavailable.update(missing)
 
-    say("render: offscreen frames and H.264")
-    fps, rdet, reason = render(2.0 if quick else 10.0)
-    out["render_fps"] = fps
-    details["render"] = rdet
-    if reason:
-        unavailable["render_fps"] = reason
+    if "render" in want:
+        say("render: offscreen frames and H.264")
+        fps, rdet, reason = render(2.0 if quick else 10.0)
+        out["render_fps"] = fps
+        details["render"] = rdet
+        if reason:
+            unavailable["render_fps"] = reason
 
     out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
-    out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items()}
+    out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items() if k in out}
     out["unavailable"] = unavailable
     out["details"] = details
     out["bench_wall_s"] = time.perf_counter() - start
@@ -481,13 +511,16 @@ def table(doc: dict) -> str:
         return "null" if x is None else f"{x:.3g}"
 
     for key in ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
-        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+        if key in doc:
+            rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     for n, v in doc.get("batch_rollout_seconds_per_s", {}).items():
         rows.append((f"batch_rollout_seconds_per_s[n={n}]", fmt(v), "", ""))
     for name, v in doc.get("controller_update_us", {}).items():
         rows.append((f"controller_update_us[{name}]", fmt(v), "", ""))
-    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
-        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for key in ("mavlink_lockstep_realtime_factor", "mavlink_lockstep_floor_us", "mavlink_bridge_us_per_step",
+                "mavlink_bridge_over_floor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+        if key in doc:
+            rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(w[i]) for i in range(4)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w[i] for i in range(3)))
@@ -496,6 +529,8 @@ def table(doc: dict) -> str:
     lines.append(f"machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, numpy {m['numpy']}, "
                  f"MuJoCo {m['mujoco']}, python-control {m['python_control']}"
                  + (" (quick run: rough figures)" if doc.get("quick") else ""))
+    if doc.get("mavlink_lockstep_verdict"):
+        lines.append(f"mavlink lockstep: {doc['mavlink_lockstep_verdict']}")
     for key, why in doc.get("unavailable", {}).items():
         lines.append(f"{key}: null, {why}")
     return "\n".join(lines)

@@ -17,9 +17,14 @@ def register(sub) -> None:
                     "figures and the render rate; print a table and write them as JSON. A full run takes a few "
                     "minutes; --quick shortens everything for a smoke run (rough figures).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Examples:\n  aero-twin bench --json out/bench.json\n  aero-twin bench --quick --json /tmp/bench.json",
+        epilog="Examples:\n  aero-twin bench --json out/bench.json\n  aero-twin bench --quick --json /tmp/bench.json\n"
+               "  aero-twin bench --only mavlink --json out/bench-mavlink.json",
     )
     p.add_argument("--quick", action="store_true", help="short measurements (a smoke run)")
+    p.add_argument("--only", action="append", default=None, metavar="SECTION",
+                   help="measure only this part, repeatable: single, peer, batch, controllers, mavlink, render "
+                        "(default: all; --only mavlink: the lockstep factor with its floor and breakdown, and "
+                        "the realtime latency, best of 3, in about a minute)")
     p.add_argument("--json", default="out/bench.json", metavar="FILE", help="JSON output (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
@@ -35,7 +40,7 @@ def main(args) -> int:
     from twin.experiment import out_file
 
     out_file(args.json)                   # before minutes of measuring
-    doc = run_bench(quick=args.quick, progress=say)
+    doc = run_bench(quick=args.quick, progress=say, only=args.only)
     path = write_json(doc, args.json)
     print(table(doc))
     print(f"wrote {path}")

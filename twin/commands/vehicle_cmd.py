@@ -78,6 +78,10 @@ def register(sub) -> None:
                         "benchmark runs without)")
     p.add_argument("--stats-json", default=None, metavar="FILE",
                    help="write the counters and the latency / lateness percentiles here when stopping")
+    p.add_argument("--trace-phases", action="store_true",
+                   help="lockstep: time-stamp every step's phases (command received, decoded, plant stepped, "
+                        "measurement framed and sent) and write them under 'phases' in --stats-json (the "
+                        "benchmark's breakdown, docs/performance.md)")
     p.add_argument("--quiet", action="store_true", help="print only errors")
     p.set_defaults(func=main)
 
@@ -106,6 +110,10 @@ def write_stats(stats, path, **extra) -> None:
     doc = {**extra, "steps": stats.steps, "commands": stats.commands, "duplicates": stats.duplicates,
            "rejected": dict(stats.rejected), "failsafes": [reason for _, reason in stats.failsafes],
            "overruns": stats.overruns, **stats.percentiles()}
+    if stats.phases is not None:
+        from twin.mavlink.stats import VEHICLE_PHASES
+        doc["phases"] = {"columns": ["step", *VEHICLE_PHASES], "clock": "CLOCK_MONOTONIC ns",
+                         "rows": [list(r) for r in stats.phases]}
     Path(path).write_text(json.dumps(doc, indent=2) + "\n")
 
 
@@ -143,6 +151,8 @@ def main(args) -> int:
             raise UserError(f"{name} must be a positive number of seconds, got {v}.")
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be a positive number of seconds, got {args.duration}.")
+    if args.trace_phases and not args.stats_json:
+        raise UserError("--trace-phases writes the timestamps into the --stats-json file; give --stats-json FILE.")
     key = load_key(args.signing_key) if args.signing_key else None
     gcs_urls = [] if args.no_gcs else (args.gcs or [DEFAULT_GCS])
 
@@ -167,7 +177,7 @@ def main(args) -> int:
                                     writes_in_loop=args.mode == "lockstep")
         vehicle = Vehicle(factory, control, channels[1:], mode=args.mode, simulated=simulated,
                           command_timeout_s=args.cmd_timeout, heartbeat_timeout_s=args.hb_timeout, log=log,
-                          recorder=recorder)
+                          recorder=recorder, trace_phases=args.trace_phases)
         if args.gcs_rate is not None:
             ok, why = vehicle.table.set("GCS_RATE", args.gcs_rate)
             if not ok:

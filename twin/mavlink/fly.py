@@ -81,12 +81,13 @@ class FlyResult(RunResult):
     """A ``fly`` run: the recording, its summary (with a ``link`` section) and the vehicle's description."""
 
     vehicle: str = ""
+    phases: list | None = None     # lockstep, when traced: rows of (step, *stats.CONTROLLER_PHASES)
 
 
 def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
-                 connect_timeout_s: float = 5.0) -> FlyResult:
+                 connect_timeout_s: float = 5.0, trace_phases: bool = False) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
 
     Raises
@@ -97,6 +98,9 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     VehicleStopped, KeyboardInterrupt
         The vehicle disarmed or went silent, or the run was interrupted (SIGINT, SIGTERM); the vehicle
         has been disarmed and the partial result is in ``exc.result``.
+
+    ``trace_phases`` keeps the controller's per-step timestamps (``FlyResult.phases``) for the
+    benchmark's breakdown of a lockstep step.
     """
     log = log or (lambda level, text: None)
     belief = paramsets.load(controller_params or sc.controller_params)
@@ -105,7 +109,7 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     channel = open_channel(connect, "control", *P.CONTROLLER_ID, key=key, skip_ids=SKIP_IDS)
     try:
         plant = RemotePlant(channel, tunables=controller_table(controller), log=log,
-                            connect_timeout_s=connect_timeout_s)
+                            connect_timeout_s=connect_timeout_s, trace_phases=trace_phases)
         if not math.isclose(plant.control_period, sc.control_period, rel_tol=1e-6):
             raise UserError(f"the vehicle runs at {1 / plant.control_period:g} Hz but scenario '{sc.name}' at "
                             f"{sc.control_rate_hz:g} Hz; start the vehicle with --rate {sc.control_rate_hz:g}.")
@@ -154,7 +158,7 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
         summary = summarize(rec, wall if math.isfinite(wall) else None)
         summary["plant"] = "mavlink"
         summary["link"] = {"url": connect, "mode": plant.mode, **plant.stats.summary()}
-        out = FlyResult(rec, summary, vehicle=plant.last_text)
+        out = FlyResult(rec, summary, vehicle=plant.last_text, phases=plant.phases)
         if stopped is not None:
             stopped.result = out
             raise stopped

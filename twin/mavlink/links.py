@@ -115,6 +115,10 @@ class UdpLink:
         self.sock.setblocking(False)
         self.listening = spec.kind == "udpin"
         self._early: list[tuple] = []     # datagrams :meth:`try_read` took ahead of :meth:`read`
+        #: Set True to have :attr:`rx_ns` stamped (``time.monotonic_ns()``) as each datagram is
+        #: taken from the socket: the lockstep phase trace (``twin.mavlink.stats``).
+        self.stamp_rx = False
+        self.rx_ns = 0
 
     @property
     def address(self) -> tuple[str, int]:
@@ -143,6 +147,8 @@ class UdpLink:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                     break
                 raise
+            if self.stamp_rx:
+                self.rx_ns = time.monotonic_ns()
             if self.listening:
                 self.peer = addr
             out.append((None, data))
@@ -164,6 +170,8 @@ class UdpLink:
             if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                 return False
             raise
+        if self.stamp_rx:
+            self.rx_ns = time.monotonic_ns()
         if self.listening:
             self.peer = addr
         self._early.append((None, data))

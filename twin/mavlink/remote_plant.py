@@ -91,10 +91,14 @@ class RemotePlant:
         A vehicle silent this long during a run has stopped answering.
     log : callable, optional
         ``log(level, text)`` for the vehicle's STATUSTEXT and the link's events.
+    trace_phases : bool
+        Lockstep: keep per-step timestamps of :data:`~twin.mavlink.stats.CONTROLLER_PHASES` in
+        :attr:`phases` (the benchmark's breakdown of a step).
     """
 
     def __init__(self, channel: Channel, *, tunables: ParamTable | None = None, connect_timeout_s: float = 5.0,
-                 resend_s: float = 0.02, give_up_s: float = 2.0, log=None, clock=time.monotonic):
+                 resend_s: float = 0.02, give_up_s: float = 2.0, log=None, clock=time.monotonic,
+                 trace_phases: bool = False):
         self.channel = channel
         self.clock = clock
         self.log = log or (lambda level, text: None)
@@ -104,6 +108,11 @@ class RemotePlant:
         self.vehicle = P.VEHICLE_ID
         self.server = ParamServer(tunables or ParamTable([]), self.own, self._send, self._notify)
         self.stats = LinkStats()
+        #: Rows of ``(step, *CONTROLLER_PHASES)`` (``time.monotonic_ns()``) when tracing, else None.
+        self.phases: list | None = [] if trace_phases else None
+        self._meas_rx: dict[int, int] = {}
+        if trace_phases and hasattr(channel.link, "stamp_rx"):
+            channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}
         self.vehicle_armed = False
         self.vehicle_failsafe = False
@@ -169,6 +178,8 @@ class RemotePlant:
             return
         step, m, flags = P.read_measurement(msg, self.control_period if math.isfinite(self.control_period) else 0.0)
         self._meas[step] = (m, flags, stamp, self.clock())
+        if self.phases is not None:
+            self._meas_rx[step] = self.channel.link.rx_ns
         if len(self._meas) > 64:
             for k in sorted(self._meas)[:-32]:
                 del self._meas[k]
@@ -358,15 +369,28 @@ class RemotePlant:
         if self._last is None:
             raise RuntimeError("RemotePlant.step called before reset")
         m_prev, stamp, arrival = self._last
+        trace = self.phases
+        if trace is not None:
+            called = time.monotonic_ns()
         cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
         sent = self.clock()
         self.stats.compute_s.append(sent - arrival)
-        self._send(cmd)
         want = self._k + 1
+        if trace is None:
+            self._send(cmd)
+        else:
+            buf = self.channel.pack(cmd)
+            encoded = time.monotonic_ns()
+            self.channel.write(buf)
+            written = time.monotonic_ns()
         if self.mode == "lockstep":
             got = self._await(lambda: self._meas.get(want), self.give_up_s, f"measurement of step {want}",
                               resend=self._resender(cmd), first_wait=True)
             self.stats.round_trip_s.append(self.clock() - sent)
+            if trace is not None:
+                trace.append((want, called, encoded, written, self._meas_rx.pop(want, 0), time.monotonic_ns()))
+                if len(self._meas_rx) > 64:
+                    self._meas_rx.clear()
         else:
             got = self._realtime_wait(want, arrival)
         m, flags, new_stamp, new_arrival = got

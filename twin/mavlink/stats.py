@@ -14,6 +14,17 @@ MAX_SAMPLES = 1_000_000
 LOG_CHANNELS = ("t", "theta", "psi", "theta_dot", "psi_dot",
                 "meas_theta", "meas_psi", "meas_theta_dot", "meas_psi_dot", "v_p", "v_y", "dist_p", "dist_y",
                 "link.step", "link.armed", "link.failsafe", "link.latency_s", "link.lateness_s")
+#: Per-step timestamps a lockstep vehicle keeps when asked (``Vehicle(trace_phases=True)``), in
+#: order, as ``time.monotonic_ns()`` (CLOCK_MONOTONIC: comparable with the controller's on one host).
+#: Each row is ``(step, *stamps)``: the command datagram returned by ``recvfrom``, the command decoded
+#: and accepted, the plant stepped, AERO_MEAS framed, AERO_MEAS sent, the ground-station telemetry sent.
+VEHICLE_PHASES = ("command_received", "command_decoded", "plant_stepped", "measurement_encoded",
+                  "measurement_sent", "telemetry_sent")
+#: The controller's side (``RemotePlant(trace_phases=True)``), one row per lockstep step ``(step, *stamps)``:
+#: the loop hands its command over (``step`` called), the command framed, the command sent, the
+#: measurement datagram returned by ``recvfrom``, the measurement decoded.
+CONTROLLER_PHASES = ("step_called", "command_encoded", "command_sent", "measurement_received",
+                     "measurement_decoded")
 
 
 @dataclass
@@ -43,6 +54,7 @@ class VehicleStats:
     latency_s: list = field(default_factory=list)
     lateness_s: list = field(default_factory=list)
     overruns: int = 0
+    phases: list | None = None     # rows of (step, *VEHICLE_PHASES) when tracing, else None
 
     def percentiles(self) -> dict:
         """p50 / p99 / max of latency and lateness, in ms (None where nothing was measured)."""

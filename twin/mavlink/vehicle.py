@@ -82,6 +82,9 @@ class Vehicle:
     command_timeout_s, heartbeat_timeout_s : float
     trace : bool
         Keep a :class:`TickTrace` per realtime tick (for tests).
+    trace_phases : bool
+        Lockstep: keep per-step timestamps of :data:`~twin.mavlink.stats.VEHICLE_PHASES` in
+        ``stats.phases`` (the benchmark's breakdown of a step; about 0.3 us a step).
     clock : callable
         Monotonic clock, s.
     log : callable, optional
@@ -94,6 +97,7 @@ class Vehicle:
                  simulated: bool = True, disturbance: Disturbance | None = None, realism: Realism | None = None,
                  command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
                  heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S, trace: bool = False,
+                 trace_phases: bool = False,
                  clock: Callable[[], float] = time.monotonic, log: Callable | None = None, recorder=None):
         if mode not in MODES:
             raise UserError(f"vehicle mode must be one of {', '.join(MODES)}, got '{mode}'.")
@@ -123,6 +127,11 @@ class Vehicle:
         self.gcs_rate_hz = 1.0 / self.control_period
         self.stats = VehicleStats()
         self.trace: list[TickTrace] | None = [] if trace else None
+        if trace_phases:
+            self.stats.phases = []
+            if hasattr(control.link, "stamp_rx"):
+                control.link.stamp_rx = True
+        self._phase_head = None      # (step, received, decoded) of the step being traced
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
@@ -222,7 +231,14 @@ class Vehicle:
         m = self.measurement
         stamp = self.stamp
         now = self.clock()
-        self.control.send(P.measurement_message(self.step_index, m, stamp, self._flags()))
+        head = self._phase_head
+        if head is None:
+            self.control.send(P.measurement_message(self.step_index, m, stamp, self._flags()))
+        else:
+            buf = self.control.pack(P.measurement_message(self.step_index, m, stamp, self._flags()))
+            encoded = time.monotonic_ns()
+            self.control.write(buf)
+            sent = time.monotonic_ns()
         att = P.attitude_message(self._time_boot_ms(), m)
         act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
         self.control.send(att, act)
@@ -233,6 +249,9 @@ class Vehicle:
             self._last_gcs_telemetry = now
             for ch in self.gcs:
                 ch.send(att, act)
+        if head is not None:
+            self._phase_head = None
+            self.stats.phases.append((*head, encoded, sent, time.monotonic_ns()))
 
     # -- state changes -----------------------------------------------------------------------------
     def _reset_plant(self, x0, rebuild: bool = True) -> None:
@@ -289,6 +308,8 @@ class Vehicle:
 
     def _advance(self) -> None:
         self.measurement = self.plant.step(self.applied_volts())
+        if self._phase_head is not None:
+            self._phase_head += (time.monotonic_ns(),)
         self.step_index += 1
         self.stats.steps += 1
         self._new_stamp()
@@ -324,6 +345,8 @@ class Vehicle:
             self.heartbeat.watch(who, now)    # whoever commands the rotors must keep its heartbeat up
         if self.mode == "lockstep":
             if stamp == self.stamp:
+                if self.stats.phases is not None:
+                    self._phase_head = (self.step_index + 1, getattr(ch.link, "rx_ns", 0), time.monotonic_ns())
                 self.stats.commands += 1
                 self._u = u
                 self.controller_id = who
