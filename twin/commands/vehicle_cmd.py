@@ -109,7 +109,7 @@ def write_stats(stats, path, **extra) -> None:
     """The vehicle's counters and timing percentiles as JSON (for benchmarks and scripts)."""
     doc = {**extra, "steps": stats.steps, "commands": stats.commands, "duplicates": stats.duplicates,
            "rejected": dict(stats.rejected), "failsafes": [reason for _, reason in stats.failsafes],
-           "overruns": stats.overruns, **stats.percentiles()}
+           "overruns": stats.overruns, "cpu_s": stats.cpu_s, **stats.percentiles()}
     if stats.phases is not None:
         from twin.mavlink.stats import VEHICLE_PHASES
         doc["phases"] = {"columns": ["step", *VEHICLE_PHASES], "clock": "CLOCK_MONOTONIC ns",

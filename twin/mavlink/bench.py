@@ -346,7 +346,7 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     Returns
     -------
     dict
-        ``realtime_factor`` (fly), ``mavlink_lockstep_floor_us``, ``bridge_us_per_step`` (the
+        ``realtime_factor`` (fly), ``mavlink_lockstep_floor_us``, ``cpu_us_per_step`` of each process, ``bridge_us_per_step`` (the
         median step minus the plant's and the controller's compute, measured), ``breakdown``,
         ``verdict`` (:func:`floor_verdict`), ``in_process_realtime_factor`` (``run`` of the same
         with its default engine), ``over_in_process_us_per_step`` (fly's wall time per step minus
@@ -360,10 +360,11 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
         stats_path = Path(tmp) / "vehicle.json"
         with vehicle_process("lockstep", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
                              extra=["--trace-phases"]) as url:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             fly = fly_scenario(sc, controller, url, duration=seconds, trace_phases=True)
-            fly_wall = time.perf_counter() - t0
-        vehicle_rows = json.loads(stats_path.read_text())["phases"]["rows"]
+            fly_wall, fly_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        vehicle_doc = json.loads(stats_path.read_text())
+        vehicle_rows = vehicle_doc["phases"]["rows"]
     floor_after = udp_floor(floor_round_trips)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -389,6 +390,9 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
         "round_trip_p50_ms": rt.get("p50_ms"), "round_trip_p99_ms": rt.get("p99_ms"),
         "floor": {"before": floor_before, "after": floor_after},
         "breakdown": breakdown,
+        # CPU time (user + system) per step of each process: unlike wall-clock phases, what the
+        # other jobs on a shared machine cannot inflate (busy-polling counts as CPU time, though)
+        "cpu_us_per_step": {"controller": fly_cpu / steps * 1e6, "vehicle": vehicle_doc.get("cpu_s", math.nan) / steps * 1e6},
         "load_average": {"before": load_before, "after": list(os.getloadavg())},
     }
     if breakdown.get("steps"):

@@ -55,6 +55,7 @@ class VehicleStats:
     lateness_s: list = field(default_factory=list)
     overruns: int = 0
     phases: list | None = None     # rows of (step, *VEHICLE_PHASES) when tracing, else None
+    cpu_s: float = 0.0             # CPU time (user + system) of the process while serving, s
 
     def percentiles(self) -> dict:
         """p50 / p99 / max of latency and lateness, in ms (None where nothing was measured)."""

@@ -222,11 +222,14 @@ class Vehicle:
         return (P.FLAG_ARMED if self.armed else 0) | (P.FLAG_FAILSAFE if self.failsafe else 0)
 
     def _publish(self) -> None:
-        """The current measurement on the control link (every step) and the ground stations (at GCS_RATE).
+        """The current measurement on the control link (every step), the telemetry on every link at GCS_RATE.
 
-        AERO_MEAS, which the controller is waiting for, goes out alone and first; ATTITUDE and
-        ACTUATOR_OUTPUT_STATUS follow in a second datagram while the controller computes (measured:
-        about 10 % faster lockstep than one datagram with all three).
+        AERO_MEAS, which the controller is waiting for, goes out alone and first. ATTITUDE and
+        ACTUATOR_OUTPUT_STATUS, the standard view of the same sample, follow in a second datagram
+        at GCS_RATE (wall clock; by default the control rate, so every tick in realtime) on every
+        link, the control link included: ``fly`` reads AERO_MEAS only, and in lockstep, many times
+        faster than real time, telemetry every step would cost both processes a datagram a step
+        for a rate no ground station shows.
         """
         m = self.measurement
         stamp = self.stamp
@@ -239,15 +242,15 @@ class Vehicle:
             encoded = time.monotonic_ns()
             self.control.write(buf)
             sent = time.monotonic_ns()
-        att = P.attitude_message(self._time_boot_ms(), m)
-        act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
-        self.control.send(att, act)
-        self._sent_at[stamp] = now
-        if len(self._sent_at) > STAMP_MEMORY:
-            self._sent_at.popitem(last=False)
-        if self.gcs and (self.gcs_rate_hz <= 0 or now - self._last_gcs_telemetry >= 0.999 / self.gcs_rate_hz):
+        if self.mode == "realtime":
+            self._sent_at[stamp] = now          # to pair the answering command with it (latency)
+            if len(self._sent_at) > STAMP_MEMORY:
+                self._sent_at.popitem(last=False)
+        if self.gcs_rate_hz <= 0 or now - self._last_gcs_telemetry >= 0.999 / self.gcs_rate_hz:
             self._last_gcs_telemetry = now
-            for ch in self.gcs:
+            att = P.attitude_message(self._time_boot_ms(), m)
+            act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
+            for ch in self.channels:
                 ch.send(att, act)
         if head is not None:
             self._phase_head = None
@@ -560,6 +563,7 @@ class Vehicle:
         """
         self._running = True
         start = self.clock()
+        cpu0 = time.process_time()
         end = math.inf if duration_s is None else start + duration_s
         if self.recorder is not None:
             self.recorder.begin(list(LOG_CHANNELS), {
@@ -577,6 +581,7 @@ class Vehicle:
                     self._realtime_cycle()
         finally:
             self._shutdown()
+            self.stats.cpu_s = time.process_time() - cpu0
         return self.stats
 
     def _lockstep_cycle(self) -> None:
