@@ -508,17 +508,68 @@ def _taken(channels) -> bool:
     return any(getattr(ch.link, "_early", None) for ch in channels)
 
 
-def wait(channels, timeout: float, spin_s: float = 0.0) -> bool:
+class SpinPolicy:
+    """How long a waiter busy-polls before it sleeps: while replies come fast, spin; while they do not, sleep.
+
+    Busy-polling pays when the peer runs on a core of its own: the reply is caught the moment it
+    lands, with no scheduler wake-up (on loopback most of a round trip) and no context switch
+    (on a VM with branch-predictor flushes on every switch, the next microseconds of Python run
+    cold). It costs when the cores are shared with other jobs: the spinning process then takes
+    time from the peer that computes the reply, or yields to other jobs for whole time slices,
+    and a sleeper woken by the datagram would have run sooner (measured: lockstep 0.64-0.84x
+    spinning against 1.06-1.40x sleeping at load average 6-7 on 2 cores; docs/performance.md).
+
+    The policy keeps a moving average of how long the waits took (each clipped at four windows)
+    and spins for ``window_s`` only while that average is below the window: on a quiet machine a
+    lockstep reply takes tens of microseconds either way and the waiter spins; on a loaded one the
+    waits, sleeping or not, exceed the window and it sleeps, which also tells it when the machine
+    is quiet again (a sleeping wait becomes shorter than the window).
+
+    Parameters
+    ----------
+    window_s : float
+        The longest spin, s.
+    smoothing : float
+        Weight of the newest wait in the average.
+    """
+
+    __slots__ = ("window_s", "smoothing", "typical_s", "_clip")
+
+    def __init__(self, window_s: float, smoothing: float = 0.05):
+        self.window_s = float(window_s)
+        self.smoothing = float(smoothing)
+        self.typical_s = 0.0
+        self._clip = 4.0 * self.window_s
+
+    @property
+    def spin_s(self) -> float:
+        """The spin of the next wait: the window while waits are shorter on average, else none."""
+        return self.window_s if self.typical_s < self.window_s else 0.0
+
+    def observe(self, waited_s: float) -> None:
+        """Fold in how long a wait that got something took, s."""
+        self.typical_s += self.smoothing * (min(waited_s, self._clip) - self.typical_s)
+
+
+def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
     """Block until one of ``channels`` has something to read, or ``timeout`` seconds pass.
 
     For the first ``spin_s`` seconds the sockets are polled in a busy loop rather than slept on: a
     reply expected within tens of microseconds (lockstep) then costs no scheduler wake-up, which on
     loopback is most of a round trip. The spin is bounded by ``spin_s`` and yields the core every
     :data:`YIELD_EVERY_S`; after it the call sleeps in ``select`` for the rest of ``timeout``.
+    ``spin_s`` may be a :class:`SpinPolicy`, which chooses the spin and learns from the wait.
     Returns True if something may be readable.
     """
     if _taken(channels):
         return True
+    if isinstance(spin_s, SpinPolicy):
+        policy = spin_s
+        start = time.monotonic()
+        got = wait(channels, timeout, policy.spin_s)
+        if got:
+            policy.observe(time.monotonic() - start)
+        return got
     fds = _fds(channels)
     now = time.monotonic()
     end = now + max(0.0, timeout)

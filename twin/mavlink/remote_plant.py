@@ -33,14 +33,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.errors import UserError
 from twin.mavlink import protocol as P
-from twin.mavlink.links import Channel, wait
+from twin.mavlink.links import Channel, SpinPolicy, wait
 from twin.mavlink.params import ParamServer, ParamTable
 from twin.plant import Measurement
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
 SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-SPIN_S = 0.0003   # lockstep: busy-poll this long for the reply before sleeping in select
+SPIN_S = 0.0003   # lockstep: busy-poll at most this long for the reply before sleeping in select (SpinPolicy)
 
 
 class VehicleStopped(UserError):
@@ -111,6 +111,7 @@ class RemotePlant:
         #: Rows of ``(step, *CONTROLLER_PHASES)`` (``time.monotonic_ns()``) when tracing, else None.
         self.phases: list | None = [] if trace_phases else None
         self._meas_rx: dict[int, int] = {}
+        self._spin = SpinPolicy(SPIN_S)
         if trace_phases and hasattr(channel.link, "stamp_rx"):
             channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}
@@ -217,7 +218,7 @@ class RemotePlant:
         start = self.clock()
         next_resend = start + self.resend_s
         if first_wait:
-            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+            wait([self.channel], min(self.resend_s, 0.05), self._spin)
         while True:
             self.poll()
             r = done()
@@ -230,7 +231,7 @@ class RemotePlant:
             if resend is not None and now >= next_resend:
                 resend()
                 next_resend = now + self.resend_s
-            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+            wait([self.channel], min(self.resend_s, 0.05), self._spin)
 
     # -- connecting and parameters -------------------------------------------------------------------
     def _connect(self, timeout_s: float) -> None:

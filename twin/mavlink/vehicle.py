@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.errors import UserError
 from twin.mavlink import protocol as P
 from twin.mavlink.frames import Frame
-from twin.mavlink.links import Channel, wait, wait_until
+from twin.mavlink.links import Channel, SpinPolicy, wait, wait_until
 from twin.mavlink.params import ParamServer
 from twin.mavlink.router import Router
 from twin.mavlink.settings import vehicle_table
@@ -51,7 +51,8 @@ from twin.plant import Disturbance
 from twin.sensors import Realism
 
 MODES = ("lockstep", "realtime")
-#: Seconds of busy polling before a tick (realtime) or while awaiting a command (lockstep).
+#: Seconds of busy polling before a tick (realtime), and at most while awaiting a command
+#: (lockstep, where :class:`~twin.mavlink.links.SpinPolicy` decides from the recent waits).
 SPIN_S = 0.0002
 #: Limit on STATUSTEXT about rejected commands: one per this many seconds.
 REJECT_TEXT_INTERVAL_S = 1.0
@@ -132,6 +133,7 @@ class Vehicle:
             if hasattr(control.link, "stamp_rx"):
                 control.link.stamp_rx = True
         self._phase_head = None      # (step, received, decoded) of the step being traced
+        self._spin = SpinPolicy(SPIN_S)
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
@@ -585,7 +587,7 @@ class Vehicle:
         return self.stats
 
     def _lockstep_cycle(self) -> None:
-        if wait(self.channels, 0.05, SPIN_S):
+        if wait(self.channels, 0.05, self._spin):
             t0 = self.clock()
             self.poll()
             self._busy_s += self.clock() - t0
