@@ -365,7 +365,7 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
     listed with its reason and the figure comes from the others.
     """
     try:
-        from twin.io.mavlink import bench as mb
+        from twin.analysis import bench_mavlink as mb
     except ImportError as exc:
         reason = f"twin.analysis.bench_mavlink is not importable ({exc})"
         return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason}
