@@ -191,9 +191,13 @@ _F32X2 = struct.Struct("<2f")
 
 
 def _controls(volts, v_max: float) -> list:
-    u0, u1 = float(volts[0]) / v_max, float(volts[1]) / v_max
-    if math.isfinite(u0) and math.isfinite(u1):      # the per-step case, both axes at once
-        u0, u1 = min(1.0, max(-1.0, u0)), min(1.0, max(-1.0, u1))
+    # ndarray.tolist() and plain comparisons: this runs every control step, and indexing a NumPy
+    # array twice, math.isfinite and min/max cost twice as much
+    v0, v1 = volts.tolist() if isinstance(volts, np.ndarray) else (volts[0], volts[1])
+    u0, u1 = float(v0) / v_max, float(v1) / v_max
+    if u0 - u0 == 0.0 and u1 - u1 == 0.0:      # both finite (inf - inf and nan - nan are nan): the per-step case
+        u0 = 1.0 if u0 > 1.0 else -1.0 if u0 < -1.0 else u0
+        u1 = 1.0 if u1 > 1.0 else -1.0 if u1 < -1.0 else u1
         h0, h1 = _F32X2.unpack(_F32X2.pack(u0, u1))
         r0, r1 = _F32X2.unpack(_F32X2.pack(u0 - h0, u1 - h1))
         return [h0, h1, r0, r1, 0.0, 0.0, 0.0, 0.0]
