@@ -136,28 +136,40 @@ def test_trace_phases_needs_a_stats_file():
     assert r.returncode == 2 and "--stats-json" in r.stderr
 
 
-def test_spin_policy_spins_while_waits_are_short_and_sleeps_while_they_are_long():
-    p = SpinPolicy(200e-6)
-    assert p.spin_s == 200e-6
-    for _ in range(100):
-        p.observe(30e-6)
-    assert p.spin_s == 200e-6 and p.typical_s < 200e-6
-    for _ in range(100):
-        p.observe(5e-3)                # a loaded machine: long waits, clipped at four windows
-    assert p.spin_s == 0.0 and math.isclose(p.typical_s, 800e-6, rel_tol=0.01)
-    for _ in range(100):
-        p.observe(60e-6)               # quiet again: a sleeping wait is short
-    assert p.spin_s == 200e-6
+def _waits(p, n, spun_s, slept_s):
+    """``n`` waits under ``p``: each takes ``spun_s`` if it spun, ``slept_s`` if it slept; how many spun."""
+    spun = 0
+    for _ in range(n):
+        s = p.next_spin_s()
+        spun += s > 0
+        p.observe(spun_s if s > 0 else slept_s)
+    return spun
+
+
+def test_spin_policy_takes_whichever_kind_of_wait_is_answered_sooner():
+    p = SpinPolicy(150e-6, explore_every=16)
+    assert p.spinning and p.next_spin_s() == 150e-6           # nothing known yet: spin
+    p.observe(30e-6)
+    # a quiet machine: spinning catches the reply at once, sleeping pays a wake-up
+    assert _waits(p, 320, 30e-6, 90e-6) == 320 - 20 and p.spinning
+    assert math.isclose(p.typical_s[True], 30e-6) and math.isclose(p.typical_s[False], 90e-6)
+    # the machine fills up: a spin keeps the core from the peer, a sleeper is woken sooner
+    spun = _waits(p, 320, 2e-3, 400e-6)
+    assert not p.spinning and spun < 40                      # it switched after a few, then explores 1 in 16
+    # quiet again: the exploring spins notice
+    _waits(p, 320, 30e-6, 90e-6)
+    assert p.spinning
+    assert SpinPolicy(0.0).next_spin_s() == 0.0 and not SpinPolicy(0.0).spinning
 
 
 def test_wait_with_a_policy_learns_only_from_waits_that_got_something():
     a = open_channel("udpin:127.0.0.1:0", "a", 1, 1)
     b = open_channel(f"udpout:127.0.0.1:{a.link.address[1]}", "b", 1, 191)
     try:
-        p = SpinPolicy(200e-6)
-        assert not wait([a], 0.01, p) and p.typical_s == 0.0      # a timeout teaches nothing
+        p = SpinPolicy(150e-6)
+        assert not wait([a], 0.01, p) and p.typical_s == {True: None, False: None}   # a timeout teaches nothing
         b.send(P.statustext_message(6, "hello"))
-        assert wait([a], 1.0, p) and 0.0 < p.typical_s
+        assert wait([a], 1.0, p) and p.typical_s[True] > 0.0
         assert [f.msg.get_type() for f in a.receive()] == ["STATUSTEXT"]
     finally:
         a.close()

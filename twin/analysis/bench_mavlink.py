@@ -460,7 +460,7 @@ def summary_lines(doc: dict) -> list[str]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
-        prog=f"python -m {__name__}",
+        prog=f"python -m {__spec__.name if __spec__ else __name__}",
         description="The MAVLink bridge's figures: the lockstep realtime factor with the raw UDP floor and the "
                     "measured breakdown of a step, and the realtime latency. Prints a summary on stderr and the "
                     "JSON on stdout. 'aero-twin bench --only mavlink' runs the same, best of 3.")

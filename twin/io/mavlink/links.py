@@ -24,6 +24,7 @@ and counters. Every receive is non-blocking; waiting is :func:`wait`, with a tim
 from __future__ import annotations
 
 import errno
+import math
 import os
 import select
 import socket
@@ -38,6 +39,9 @@ from twin.io.mavlink.frames import Frame, FrameParser
 
 #: Datagrams read from one socket per receive call at most, so one flooding peer cannot starve the loop.
 MAX_READS_PER_CALL = 256
+#: The longest busy-poll of a lockstep wait, either side (:class:`SpinPolicy`): a reply on a quiet
+#: machine comes within tens of microseconds (the peer's decode, plant or controller, encode).
+LOCKSTEP_SPIN_S = 0.00015
 #: While busy-polling, give the core away (``sched_yield``) at most once per this many seconds. A
 #: yield with another job runnable on the core costs that job's whole time slice (measured: yielding
 #: between every poll made lockstep about 10 % slower on a lightly loaded machine); a lockstep reply
@@ -509,46 +513,66 @@ def _taken(channels) -> bool:
 
 
 class SpinPolicy:
-    """How long a waiter busy-polls before it sleeps: while replies come fast, spin; while they do not, sleep.
+    """Whether a waiter busy-polls before it sleeps: whichever of the two has been answered sooner.
 
     Busy-polling pays when the peer runs on a core of its own: the reply is caught the moment it
     lands, with no scheduler wake-up (on loopback most of a round trip) and no context switch
-    (on a VM with branch-predictor flushes on every switch, the next microseconds of Python run
-    cold). It costs when the cores are shared with other jobs: the spinning process then takes
-    time from the peer that computes the reply, or yields to other jobs for whole time slices,
-    and a sleeper woken by the datagram would have run sooner (measured: lockstep 0.64-0.84x
-    spinning against 1.06-1.40x sleeping at load average 6-7 on 2 cores; docs/performance.md).
+    (on a VM that flushes branch predictors on every switch, the next microseconds of Python run
+    cold). It costs when the cores are shared with other jobs or the peer sits on the same core:
+    the spinner then keeps the core from the peer that computes the reply, and a sleeper woken by
+    the datagram would have been answered sooner. Yielding the core while spinning is no way out
+    on a loaded machine: the yield hands it to other jobs for whole time slices (measured 1.7 ms a
+    ``sched_yield`` at load average 7 on 2 cores).
 
-    The policy keeps a moving average of how long the waits took (each clipped at four windows)
-    and spins for ``window_s`` only while that average is below the window: on a quiet machine a
-    lockstep reply takes tens of microseconds either way and the waiter spins; on a loaded one the
-    waits, sleeping or not, exceed the window and it sleeps, which also tells it when the machine
-    is quiet again (a sleeping wait becomes shorter than the window).
+    So each wait either spins for at most ``window_s`` without yielding (then sleeps in ``select``)
+    or sleeps at once, and the policy keeps a moving average of how long the waits of each kind
+    took; it picks the kind with the shorter average, and every ``explore_every``-th wait tries the
+    other one, so a machine that becomes quiet (or loaded) is noticed within a few hundred steps.
+    Measured on a 2-core VM at load average 6-7: spinning always (with yields) 0.64-0.84x real time,
+    sleeping always 0.99-1.40x (docs/performance.md §4.1).
 
     Parameters
     ----------
     window_s : float
-        The longest spin, s.
+        The longest spin, s (0: never spin).
     smoothing : float
-        Weight of the newest wait in the average.
+        Weight of the newest wait in its kind's average.
+    explore_every : int
+        One wait in this many is of the kind not chosen.
     """
 
-    __slots__ = ("window_s", "smoothing", "typical_s", "_clip")
+    __slots__ = ("window_s", "smoothing", "explore_every", "typical_s", "_count", "_spinning")
 
-    def __init__(self, window_s: float, smoothing: float = 0.05):
+    def __init__(self, window_s: float, smoothing: float = 0.2, explore_every: int = 64):
         self.window_s = float(window_s)
         self.smoothing = float(smoothing)
-        self.typical_s = 0.0
-        self._clip = 4.0 * self.window_s
+        self.explore_every = int(explore_every)
+        #: Moving average of the waits that spun (``True``) and of those that slept (``False``), s;
+        #: None until one of that kind was seen.
+        self.typical_s: dict = {True: None, False: None}
+        self._count = 0
+        self._spinning = True
 
     @property
-    def spin_s(self) -> float:
-        """The spin of the next wait: the window while waits are shorter on average, else none."""
-        return self.window_s if self.typical_s < self.window_s else 0.0
+    def spinning(self) -> bool:
+        """Whether the waits spin now (the kind with the shorter average; spinning while unknown)."""
+        spin, sleep = self.typical_s[True], self.typical_s[False]
+        return self.window_s > 0.0 and (spin is None or sleep is None or spin <= sleep)
+
+    def next_spin_s(self) -> float:
+        """The spin of the next wait, s: the chosen kind's, or the other's on an exploring wait."""
+        self._count += 1
+        spin = self.spinning
+        if self.window_s > 0.0 and self._count % self.explore_every == 0:
+            spin = not spin
+        self._spinning = spin
+        return self.window_s if spin else 0.0
 
     def observe(self, waited_s: float) -> None:
-        """Fold in how long a wait that got something took, s."""
-        self.typical_s += self.smoothing * (min(waited_s, self._clip) - self.typical_s)
+        """Fold in how long the last wait took (one that got something), s."""
+        kind = self._spinning
+        old = self.typical_s[kind]
+        self.typical_s[kind] = waited_s if old is None else old + self.smoothing * (waited_s - old)
 
 
 def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
@@ -558,18 +582,23 @@ def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
     reply expected within tens of microseconds (lockstep) then costs no scheduler wake-up, which on
     loopback is most of a round trip. The spin is bounded by ``spin_s`` and yields the core every
     :data:`YIELD_EVERY_S`; after it the call sleeps in ``select`` for the rest of ``timeout``.
-    ``spin_s`` may be a :class:`SpinPolicy`, which chooses the spin and learns from the wait.
-    Returns True if something may be readable.
+    ``spin_s`` may be a :class:`SpinPolicy`, which chooses whether to spin (then without yielding)
+    and learns from the wait. Returns True if something may be readable.
     """
     if _taken(channels):
         return True
     if isinstance(spin_s, SpinPolicy):
         policy = spin_s
         start = time.monotonic()
-        got = wait(channels, timeout, policy.spin_s)
+        got = _wait(channels, timeout, policy.next_spin_s(), math.inf)
         if got:
             policy.observe(time.monotonic() - start)
         return got
+    return _wait(channels, timeout, spin_s, YIELD_EVERY_S)
+
+
+def _wait(channels, timeout: float, spin_s: float, yield_every_s: float) -> bool:
+    """:func:`wait` with a plain spin, yielding the core every ``yield_every_s`` while it spins."""
     fds = _fds(channels)
     now = time.monotonic()
     end = now + max(0.0, timeout)
@@ -580,7 +609,7 @@ def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
     try:
         if spin_s > 0.0:
             spin_end = min(end, now + spin_s)
-            next_yield = now + YIELD_EVERY_S
+            next_yield = now + yield_every_s
             readers = [getattr(ch.link, "try_read", None) for ch in channels]
             if None in readers:                # a stream link: ask select
                 readers = [lambda: bool(select.select(fds, [], [], 0.0)[0])]
@@ -593,7 +622,7 @@ def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
                     break
                 if t >= next_yield:
                     os.sched_yield()    # a spinning process must not keep a shared core from its peer
-                    next_yield = t + YIELD_EVERY_S
+                    next_yield = t + yield_every_s
         r, _, _ = select.select(fds, [], [], max(0.0, end - time.monotonic()))
     except InterruptedError:
         return True

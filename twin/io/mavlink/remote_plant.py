@@ -33,14 +33,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
-from twin.io.mavlink.links import Channel, SpinPolicy, wait
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, Channel, SpinPolicy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
 SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-SPIN_S = 0.0003   # lockstep: busy-poll at most this long for the reply before sleeping in select (SpinPolicy)
 
 
 class VehicleStopped(UserError):
@@ -111,7 +110,7 @@ class RemotePlant:
         #: Rows of ``(step, *CONTROLLER_PHASES)`` (``time.monotonic_ns()``) when tracing, else None.
         self.phases: list | None = [] if trace_phases else None
         self._meas_rx: dict[int, int] = {}
-        self._spin = SpinPolicy(SPIN_S)
+        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
         if trace_phases and hasattr(channel.link, "stamp_rx"):
             channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.frames import Frame
-from twin.io.mavlink.links import Channel, SpinPolicy, wait, wait_until
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, Channel, SpinPolicy, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
 from twin.io.mavlink.settings import vehicle_table
@@ -51,8 +51,7 @@ from twin.plants.base import Disturbance
 from twin.plants.sensors import Realism
 
 MODES = ("lockstep", "realtime")
-#: Seconds of busy polling before a tick (realtime), and at most while awaiting a command
-#: (lockstep, where :class:`~twin.io.mavlink.links.SpinPolicy` decides from the recent waits).
+#: Seconds of busy polling before a tick (realtime; lockstep waits: :class:`~twin.io.mavlink.links.SpinPolicy`).
 SPIN_S = 0.0002
 #: Limit on STATUSTEXT about rejected commands: one per this many seconds.
 REJECT_TEXT_INTERVAL_S = 1.0
@@ -133,7 +132,7 @@ class Vehicle:
             if hasattr(control.link, "stamp_rx"):
                 control.link.stamp_rx = True
         self._phase_head = None      # (step, received, decoded) of the step being traced
-        self._spin = SpinPolicy(SPIN_S)
+        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
