@@ -191,8 +191,8 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
         plant = RemotePlant(ch)
         orig = ch.receive
 
-        def receive():
-            frames = orig()
+        def receive(limit=256):
+            frames = orig(limit)
             seen.extend(f.msg.get_type() for f in frames)
             return frames
         ch.receive = receive
@@ -208,7 +208,9 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
         th.join(5.0)
         ch.close()
         control.close()
-    gcs_types = [f.msg.get_type() for f in gcs_in.receive()]
+    gcs_types = []
+    while wait([gcs_in], 0.05):
+        gcs_types += [f.msg.get_type() for f in gcs_in.receive()]
     gcs_in.close()
     gcs.close()
     assert seen.count("DEBUG_FLOAT_ARRAY") >= steps + 1     # AERO_MEAS: the reset's and one per step

@@ -132,7 +132,13 @@ class UdpLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
+        """Datagrams waiting, at most ``limit``, as ``(None, bytes)``.
+
+        ``limit=1`` spares a caller that waits again anyway the failing system call of trying for
+        a datagram that is almost never there (2 us on a VM with this era's speculation
+        mitigations, on the critical path of every lockstep step); its next wait finds the rest.
+        """
         if self._early:
             # What the busy-poll took, at once: draining the socket behind it would cost one more
             # (failing) system call on the critical path of every lockstep step; the next
@@ -156,6 +162,8 @@ class UdpLink:
             if self.listening:
                 self.peer = addr
             out.append((None, data))
+            if len(out) >= limit:
+                break
         return out
 
     def try_read(self) -> bool:
@@ -215,7 +223,7 @@ class TcpClientLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()] if self.sock.fileno() >= 0 else []
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         try:
             data = self.sock.recv(65536)
         except (BlockingIOError, InterruptedError):
@@ -262,7 +270,7 @@ class TcpServerLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()] + [c.fileno() for c in self.clients]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         try:
             while True:
                 c, _ = self.sock.accept()
@@ -350,7 +358,7 @@ class SerialLink:
     def filenos(self) -> list[int]:
         return [self.port.fileno()] if self.port is not None else [self.fd]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         if self.port is not None:
             data = self.port.read(4096)
         else:
@@ -440,10 +448,13 @@ class Channel:
     def filenos(self) -> list[int]:
         return self.link.filenos()
 
-    def receive(self) -> list[Frame]:
-        """Frames that arrived since the last call (non-blocking); unsigned ones dropped on a signed link."""
+    def receive(self, limit: int = MAX_READS_PER_CALL) -> list[Frame]:
+        """Frames that arrived since the last call (non-blocking); unsigned ones dropped on a signed link.
+
+        ``limit``: datagrams read at most (:meth:`UdpLink.read`); a stream link reads what is there.
+        """
         out = []
-        for source, chunk in self.link.read():
+        for source, chunk in self.link.read(limit):
             parser = self.parser if source is None else self._stream_parser(source)
             for f in parser.feed(chunk):
                 if self.verifier is not None and not self.verifier.accept(f):
@@ -575,7 +586,7 @@ class SpinPolicy:
         self.typical_s[kind] = waited_s if old is None else old + self.smoothing * (waited_s - old)
 
 
-def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
+def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0, ready: list | None = None) -> bool:
     """Block until one of ``channels`` has something to read, or ``timeout`` seconds pass.
 
     For the first ``spin_s`` seconds the sockets are polled in a busy loop rather than slept on: a
@@ -583,21 +594,25 @@ def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0) -> bool:
     loopback is most of a round trip. The spin is bounded by ``spin_s`` and yields the core every
     :data:`YIELD_EVERY_S`; after it the call sleeps in ``select`` for the rest of ``timeout``.
     ``spin_s`` may be a :class:`SpinPolicy`, which chooses whether to spin (then without yielding)
-    and learns from the wait. Returns True if something may be readable.
+    and learns from the wait. Returns True if something may be readable; ``ready``, if given, is
+    filled with the channels that may be (so that a caller reads those and not every link: each
+    empty UDP socket tried costs a failing system call).
     """
     if _taken(channels):
+        if ready is not None:
+            ready.extend(ch for ch in channels if getattr(ch.link, "_early", None))
         return True
     if isinstance(spin_s, SpinPolicy):
         policy = spin_s
         start = time.monotonic()
-        got = _wait(channels, timeout, policy.next_spin_s(), math.inf)
+        got = _wait(channels, timeout, policy.next_spin_s(), math.inf, ready)
         if got:
             policy.observe(time.monotonic() - start)
         return got
-    return _wait(channels, timeout, spin_s, YIELD_EVERY_S)
+    return _wait(channels, timeout, spin_s, YIELD_EVERY_S, ready)
 
 
-def _wait(channels, timeout: float, spin_s: float, yield_every_s: float) -> bool:
+def _wait(channels, timeout: float, spin_s: float, yield_every_s: float, ready: list | None) -> bool:
     """:func:`wait` with a plain spin, yielding the core every ``yield_every_s`` while it spins."""
     fds = _fds(channels)
     now = time.monotonic()
@@ -611,21 +626,32 @@ def _wait(channels, timeout: float, spin_s: float, yield_every_s: float) -> bool
             spin_end = min(end, now + spin_s)
             next_yield = now + yield_every_s
             readers = [getattr(ch.link, "try_read", None) for ch in channels]
-            if None in readers:                # a stream link: ask select
-                readers = [lambda: bool(select.select(fds, [], [], 0.0)[0])]
-            while True:
-                for ready in readers:
-                    if ready():
-                        return True
-                t = time.monotonic()
-                if t >= spin_end:
-                    break
-                if t >= next_yield:
-                    os.sched_yield()    # a spinning process must not keep a shared core from its peer
-                    next_yield = t + yield_every_s
+            if None not in readers:
+                while True:
+                    for ch, took in zip(channels, readers):
+                        if took():
+                            if ready is not None:
+                                ready.append(ch)
+                            return True
+                    t = time.monotonic()
+                    if t >= spin_end:
+                        break
+                    if t >= next_yield:
+                        os.sched_yield()    # a spinning process must not keep a shared core from its peer
+                        next_yield = t + yield_every_s
+            else:                               # a stream link: ask select
+                while True:
+                    if select.select(fds, [], [], 0.0)[0]:
+                        break
+                    if time.monotonic() >= spin_end:
+                        break
         r, _, _ = select.select(fds, [], [], max(0.0, end - time.monotonic()))
     except InterruptedError:
+        if ready is not None:
+            ready.extend(channels)
         return True
+    if r and ready is not None:
+        ready.extend(ch for ch in channels if not set(ch.filenos()).isdisjoint(r))
     return bool(r)
 
 

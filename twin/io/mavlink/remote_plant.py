@@ -158,7 +158,7 @@ class RemotePlant:
 
     def poll(self) -> None:
         """Handle what has arrived: measurements are kept, parameters served, events logged."""
-        for frame in self.channel.receive():
+        for frame in self.channel.receive(1):      # one datagram a poll: every loop here waits again first
             if self.server.handle(frame):
                 continue
             if (frame.sysid, frame.compid) != self.vehicle:

@@ -503,11 +503,11 @@ class Vehicle:
         if h is not None:
             h(ch, frame)
 
-    def poll(self) -> int:
-        """Handle everything that has arrived on any link; returns how many frames."""
+    def poll(self, channels=None) -> int:
+        """Handle what has arrived on ``channels`` (default: every link); returns how many frames."""
         n = 0
-        for ch in self.channels:
-            for frame in ch.receive():
+        for ch in self.channels if channels is None else channels:
+            for frame in ch.receive(1):        # one datagram a link a poll: the loops wait again first
                 self._dispatch(ch, frame)
                 n += 1
         return n
@@ -586,9 +586,10 @@ class Vehicle:
         return self.stats
 
     def _lockstep_cycle(self) -> None:
-        if wait(self.channels, 0.05, self._spin):
+        ready = []
+        if wait(self.channels, 0.05, self._spin, ready):
             t0 = self.clock()
-            self.poll()
+            self.poll(ready)         # the links with something to read, not every ground-station socket
             self._busy_s += self.clock() - t0
         self._housekeeping(self.clock())
 
