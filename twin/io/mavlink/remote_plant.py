@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
-from twin.io.mavlink.links import LOCKSTEP_SPIN_S, Channel, SpinPolicy, wait
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
@@ -158,7 +158,10 @@ class RemotePlant:
 
     def poll(self) -> None:
         """Handle what has arrived: measurements are kept, parameters served, events logged."""
-        for frame in self.channel.receive(1):      # one datagram a poll: every loop here waits again first
+        # Lockstep: one datagram a poll (every loop here waits again first, and a lockstep vehicle
+        # sends only when stepped, so there is no backlog to drain); otherwise (connecting, the
+        # realtime stream of two datagrams a tick) everything waiting.
+        for frame in self.channel.receive(1 if self.mode == "lockstep" else MAX_READS_PER_CALL):
             if self.server.handle(frame):
                 continue
             if (frame.sysid, frame.compid) != self.vehicle:

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.frames import Frame
-from twin.io.mavlink.links import LOCKSTEP_SPIN_S, Channel, SpinPolicy, wait, wait_until
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
 from twin.io.mavlink.settings import vehicle_table
@@ -506,8 +506,11 @@ class Vehicle:
     def poll(self, channels=None) -> int:
         """Handle what has arrived on ``channels`` (default: every link); returns how many frames."""
         n = 0
+        # Lockstep: one datagram a link a poll (the loop waits again first; trying for a second one
+        # costs a failing system call a step); realtime: everything waiting, between ticks.
+        limit = 1 if self.mode == "lockstep" else MAX_READS_PER_CALL
         for ch in self.channels if channels is None else channels:
-            for frame in ch.receive(1):        # one datagram a link a poll: the loops wait again first
+            for frame in ch.receive(limit):
                 self._dispatch(ch, frame)
                 n += 1
         return n
