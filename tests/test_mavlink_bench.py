@@ -1,5 +1,6 @@
 """The MAVLink bench's floor, the lockstep breakdown and the waiting policy (no test asserts a timing)."""
 
+import contextlib
 import json
 import math
 import subprocess
@@ -101,25 +102,33 @@ def test_both_processes_stamp_every_step_on_one_clock():
     assert math.isclose(doc["bridge_over_floor"], doc["bridge_us_per_step"] / doc["mavlink_lockstep_floor_us"])
 
 
-def test_phase_stamps_are_ordered_within_and_across_the_processes(tmp_path):
-    """A command cannot be received before it was framed, nor a measurement before the vehicle framed it."""
-    control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
-    veh = Vehicle(lambda d, r: make_plant("analytic", PAPER, control_period=1e-3, disturbance=d, realism=r),
-                  control, [], mode="lockstep", trace_phases=True)
+@contextlib.contextmanager
+def served(veh, control):
+    """``veh`` serving in a thread on ``control``; yields a controller's channel to it."""
     th = threading.Thread(target=veh.serve, kwargs={"duration_s": 30.0}, daemon=True)
     th.start()
     ch = open_channel(f"udpout:127.0.0.1:{control.link.address[1]}", "control", *P.CONTROLLER_ID)
     try:
-        plant = RemotePlant(ch, trace_phases=True)
-        plant.reset([0.1, 0.0, 0.0, 0.0])
-        for _ in range(100):
-            plant.step(np.array([2.0, -1.0]))
-        plant.close()
+        yield ch
     finally:
         veh.stop()
         th.join(5.0)
         ch.close()
         control.close()
+    assert not th.is_alive()
+
+
+def test_phase_stamps_are_ordered_within_and_across_the_processes(tmp_path):
+    """A command cannot be received before it was framed, nor a measurement before the vehicle framed it."""
+    control = open_channel("udpin:127.0.0.1:0", "control", *P.VEHICLE_ID, link_id=1)
+    veh = Vehicle(lambda d, r: make_plant("analytic", PAPER, control_period=1e-3, disturbance=d, realism=r),
+                  control, [], mode="lockstep", trace_phases=True)
+    with served(veh, control) as ch:
+        plant = RemotePlant(ch, trace_phases=True)
+        plant.reset([0.1, 0.0, 0.0, 0.0])
+        for _ in range(100):
+            plant.step(np.array([2.0, -1.0]))
+        plant.close()
     assert len(plant.phases) == 100 and len(CONTROLLER_PHASES) == 5 and len(VEHICLE_PHASES) == 6
     vrows = {r[0]: r for r in veh.stats.phases}
     assert len(vrows) == 100
@@ -183,11 +192,8 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
     veh = Vehicle(lambda d, r: make_plant("analytic", PAPER, control_period=1e-3, disturbance=d, realism=r),
                   control, [gcs], mode="lockstep")
     assert veh.table.set("GCS_RATE", 20.0)[0]
-    th = threading.Thread(target=veh.serve, kwargs={"duration_s": 30.0}, daemon=True)
-    th.start()
-    ch = open_channel(f"udpout:127.0.0.1:{control.link.address[1]}", "control", *P.CONTROLLER_ID)
     seen = []
-    try:
+    with served(veh, control) as ch:
         plant = RemotePlant(ch)
         orig = ch.receive
 
@@ -203,11 +209,6 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
             steps += 1
         elapsed = time.monotonic() - start
         plant.close()
-    finally:
-        veh.stop()
-        th.join(5.0)
-        ch.close()
-        control.close()
     gcs_types = []
     while wait([gcs_in], 0.05):
         gcs_types += [f.msg.get_type() for f in gcs_in.receive()]
