@@ -43,9 +43,9 @@ MAX_READS_PER_CALL = 256
 #: machine comes within tens of microseconds (the peer's decode, plant or controller, encode).
 LOCKSTEP_SPIN_S = 0.00015
 #: While busy-polling, give the core away (``sched_yield``) at most once per this many seconds. A
-#: yield with another job runnable on the core costs that job's whole time slice (measured: yielding
-#: between every poll made lockstep about 10 % slower on a lightly loaded machine); a lockstep reply
-#: normally comes within ~0.1 ms, so the first yield falls after it.
+#: yield with another job runnable on the core costs that job's whole time slice (yielding between
+#: every poll made lockstep slower: docs/mavlink.md §8); a lockstep reply normally comes within
+#: ~0.1 ms, so the first yield falls after it.
 YIELD_EVERY_S = 0.0001
 
 
