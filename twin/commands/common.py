@@ -7,12 +7,30 @@ import argparse
 from twin.core import params
 
 from twin.sim import scenarios
-from twin.core.errors import UserError
 from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
 #: ``--controller`` choices: the registered controllers.
 CONTROLLER_CHOICES = CONTROLLER_NAMES
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose refusals are one line on stderr and exit status 2, like every other
+    bad input (argparse's own puts the usage first; ``--help`` still shows it)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help').\n")
+
+
+def seed(text: str) -> int:
+    """An argparse type: a seed is a whole number from 0 (numpy's generators take no negative one)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0 up, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0 up, got {value}")
+    return value
 
 
 def add_scenario(p: argparse.ArgumentParser, default: str | None = "case1") -> None:
@@ -34,7 +52,7 @@ def add_plant(p: argparse.ArgumentParser) -> None:
 def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="seconds of simulated time (default: the scenario's, 60 s for the paper's cases)")
-    p.add_argument("--seed", type=int, default=None, metavar="N", help="seed of the sensor noise (default: the scenario's)")
+    p.add_argument("--seed", type=seed, default=None, metavar="N", help="seed of the sensor noise (default: the scenario's)")
     p.add_argument("--realistic-sensors", action="store_true",
                    help="encoder quantization (2048/4096 counts per rev) and rates from differentiated encoder angles")
     p.add_argument("--quiet", action="store_true", help="no progress display")
@@ -56,9 +74,20 @@ def command_line() -> str:
     return "aero-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
-def check_duration(d) -> None:
-    if d is not None and not (d > 0 and d < 1e6):
-        raise UserError(f"--duration must be a positive number of seconds, got {d}.")
+def clear_stale(out, written, files=()) -> None:
+    """After a command has written its outputs to ``out``: remove what an earlier run of it left there
+    and this one did not write (the paper's figures and ``files``), and say so.
+
+    The policy of every command with an ``--out`` directory: a reused directory is not refused; what
+    the command owns in it is replaced, and owned files this run did not write are removed once it
+    has finished (docs/cli.md). Other files are never touched.
+    """
+    from twin.core.outputs import remove_stale, stale_note
+    from twin.present.plots import KINDS
+
+    note = stale_note(remove_stale(out, [f"{k}.png" for k in KINDS] + list(files), written))
+    if note:
+        print(note)
 
 
 def add_video_option(p: argparse.ArgumentParser, what: str) -> None:

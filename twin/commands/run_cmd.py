@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
-                                  add_video_option, command_line, write_video)
-from twin.sim.experiment import run_scenario
+from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario,
+                                  add_video_option, clear_stale, command_line, write_video)
+from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
+
+
+#: The files 'run' writes in its --out directory besides the figures.
+RUN_FILES = ("summary.json", "run.mcap", "video.mp4")
 
 
 def register(sub) -> None:
@@ -26,7 +30,7 @@ def register(sub) -> None:
         epilog="Examples:\n"
                "  aero-twin run --scenario case1 --out out/case1\n"
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
-               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine",
+               "  aero-twin run --scenario my-scenario.toml --params my-params.toml --controller-params estimated --out out/mine",
     )
     add_scenario(p)
     p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
@@ -40,8 +44,8 @@ def register(sub) -> None:
 
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
-    check_duration(args.duration)
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
     bar = Progress(1.0, f"{sc.name} {args.controller} on {args.plant}", enabled=not args.quiet)
     try:
@@ -55,10 +59,13 @@ def main(args) -> int:
     figs = paper_figures(res.recording, out, f"{sc.name}, {args.controller} ({args.plant})")
     s = res.summary
     print(f"{sc.name} {args.controller} on {args.plant}: RMS error (2nd half) pitch {s['rms_error_deg']['pitch']:.4f} deg, "
-          f"yaw {s['rms_error_deg']['yaw']:.4f} deg; max |V| {s['max_abs_voltage']['pitch']:.2f} / "
-          f"{s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall ({res.recording.meta['loop_engine']} loop)")
+          f"yaw {s['rms_error_deg']['yaw']:.4f} deg; max |V| pitch {s['max_abs_voltage']['pitch']:.2f} V, "
+          f"yaw {s['max_abs_voltage']['yaw']:.2f} V; {s['wall_time_s']:.2f} s wall ({res.recording.meta['loop_engine']} loop)")
     if args.video:
         write_video(res.recording, out / "video.mp4", args.quiet)
     logged = "" if args.no_log else f", the log {out / 'run.mcap'}"
     print(f"wrote {out / 'summary.json'}{logged} and {len(figs)} figures{' and video.mp4' if args.video else ''} in {out}")
+    written = [out / "summary.json", *figs.values()] + ([] if args.no_log else [out / "run.mcap"]) \
+        + ([out / "video.mp4"] if args.video else [])
+    clear_stale(out, written, RUN_FILES)
     return 0

@@ -7,6 +7,7 @@ import sys
 import warnings
 
 from twin.sim import scenarios
+from twin.commands.common import seed
 from twin.core.errors import UserError
 from twin.sim.experiment import CONTROLLERS
 from twin.core.outputs import out_dir
@@ -28,7 +29,7 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/validate", metavar="DIR", help="output directory (default: %(default)s)")
     p.add_argument("--samples", type=int, default=2000, metavar="N",
                    help="random states per parameter set for the instantaneous comparison (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the random states (default: %(default)s)")
+    p.add_argument("--seed", type=seed, default=0, metavar="N", help="seed of the random states (default: %(default)s)")
     p.add_argument("--profile-duration", type=float, default=10.0, metavar="S",
                    help="seconds of each open-loop voltage profile (default: %(default)s)")
     p.add_argument("--cases", default="case1,case2,case3", metavar="LIST",
@@ -65,6 +66,12 @@ def main(args) -> int:
         v = validate.validate(n=args.samples, seed=args.seed, profile_duration=args.profile_duration, cases=cases,
                               case_duration=args.case_duration, controller=args.controller, progress=say)
     doc = validate.write_report(v, out)
+    from twin.core.outputs import remove_stale, stale_note
+
+    owned = ["report.md", "report.json", "instantaneous.png", "convergence.png", "closed_loop.png", "limits.png"]
+    owned += [p.name for p in out.glob("trajectory_*.png")]
+    note = stale_note(remove_stale(out, owned, [out / "report.md", out / "report.json",
+                                                *(out / f for f in doc["figures"])]))
     real = _real_stand(args, out, say)
     if real is not None:
         import json
@@ -78,6 +85,8 @@ def main(args) -> int:
     if failed:
         print("failed: " + ", ".join(failed))
     print(f"wrote {out / 'report.md'}, {out / 'report.json'} and {len(doc['figures'])} figures in {out}")
+    if note:
+        print(note)
     return 0 if doc["pass"] else 1
 
 

@@ -24,6 +24,7 @@ and counters. Every receive is non-blocking; waiting is :func:`wait`, with a tim
 from __future__ import annotations
 
 import errno
+import math
 import os
 import select
 import socket
@@ -38,10 +39,13 @@ from twin.io.mavlink.frames import Frame, FrameParser
 
 #: Datagrams read from one socket per receive call at most, so one flooding peer cannot starve the loop.
 MAX_READS_PER_CALL = 256
+#: The longest busy-poll of a lockstep wait, either side (:class:`SpinPolicy`): a reply on a quiet
+#: machine comes within tens of microseconds (the peer's decode, plant or controller, encode).
+LOCKSTEP_SPIN_S = 0.00015
 #: While busy-polling, give the core away (``sched_yield``) at most once per this many seconds. A
-#: yield with another job runnable on the core costs that job's whole time slice (measured: yielding
-#: between every poll made lockstep about 10 % slower on a lightly loaded machine); a lockstep reply
-#: normally comes within ~0.1 ms, so the first yield falls after it.
+#: yield with another job runnable on the core costs that job's whole time slice (yielding between
+#: every poll made lockstep slower: docs/mavlink.md §8); a lockstep reply normally comes within
+#: ~0.1 ms, so the first yield falls after it.
 YIELD_EVERY_S = 0.0001
 
 
@@ -115,6 +119,10 @@ class UdpLink:
         self.sock.setblocking(False)
         self.listening = spec.kind == "udpin"
         self._early: list[tuple] = []     # datagrams :meth:`try_read` took ahead of :meth:`read`
+        #: Set True to have :attr:`rx_ns` stamped (``time.monotonic_ns()``) as each datagram is
+        #: taken from the socket: the lockstep phase trace (``twin.io.mavlink.stats``).
+        self.stamp_rx = False
+        self.rx_ns = 0
 
     @property
     def address(self) -> tuple[str, int]:
@@ -124,7 +132,13 @@ class UdpLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
+        """Datagrams waiting, at most ``limit``, as ``(None, bytes)``.
+
+        ``limit=1`` spares a caller that waits again anyway the failing system call of trying for
+        a datagram that is almost never there (2 us on a VM with this era's speculation
+        mitigations, on the critical path of every lockstep step); its next wait finds the rest.
+        """
         if self._early:
             # What the busy-poll took, at once: draining the socket behind it would cost one more
             # (failing) system call on the critical path of every lockstep step; the next
@@ -143,9 +157,13 @@ class UdpLink:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                     break
                 raise
+            if self.stamp_rx:
+                self.rx_ns = time.monotonic_ns()
             if self.listening:
                 self.peer = addr
             out.append((None, data))
+            if len(out) >= limit:
+                break
         return out
 
     def try_read(self) -> bool:
@@ -164,6 +182,8 @@ class UdpLink:
             if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                 return False
             raise
+        if self.stamp_rx:
+            self.rx_ns = time.monotonic_ns()
         if self.listening:
             self.peer = addr
         self._early.append((None, data))
@@ -203,7 +223,7 @@ class TcpClientLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()] if self.sock.fileno() >= 0 else []
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         try:
             data = self.sock.recv(65536)
         except (BlockingIOError, InterruptedError):
@@ -250,7 +270,7 @@ class TcpServerLink:
     def filenos(self) -> list[int]:
         return [self.sock.fileno()] + [c.fileno() for c in self.clients]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         try:
             while True:
                 c, _ = self.sock.accept()
@@ -338,7 +358,7 @@ class SerialLink:
     def filenos(self) -> list[int]:
         return [self.port.fileno()] if self.port is not None else [self.fd]
 
-    def read(self) -> list[tuple]:
+    def read(self, limit: int = MAX_READS_PER_CALL) -> list[tuple]:
         if self.port is not None:
             data = self.port.read(4096)
         else:
@@ -428,10 +448,13 @@ class Channel:
     def filenos(self) -> list[int]:
         return self.link.filenos()
 
-    def receive(self) -> list[Frame]:
-        """Frames that arrived since the last call (non-blocking); unsigned ones dropped on a signed link."""
+    def receive(self, limit: int = MAX_READS_PER_CALL) -> list[Frame]:
+        """Frames that arrived since the last call (non-blocking); unsigned ones dropped on a signed link.
+
+        ``limit``: datagrams read at most (:meth:`UdpLink.read`); a stream link reads what is there.
+        """
         out = []
-        for source, chunk in self.link.read():
+        for source, chunk in self.link.read(limit):
             parser = self.parser if source is None else self._stream_parser(source)
             for f in parser.feed(chunk):
                 if self.verifier is not None and not self.verifier.accept(f):
@@ -500,17 +523,97 @@ def _taken(channels) -> bool:
     return any(getattr(ch.link, "_early", None) for ch in channels)
 
 
-def wait(channels, timeout: float, spin_s: float = 0.0) -> bool:
+class SpinPolicy:
+    """Whether a waiter busy-polls before it sleeps: whichever of the two has been answered sooner.
+
+    Busy-polling pays when the peer runs on a core of its own: the reply is caught the moment it
+    lands, with no scheduler wake-up (on loopback most of a round trip) and no context switch
+    (on a VM that flushes branch predictors on every switch, the next microseconds of Python run
+    cold). It costs when the cores are shared with other jobs or the peer sits on the same core:
+    the spinner then keeps the core from the peer that computes the reply, and a sleeper woken by
+    the datagram would have been answered sooner. Yielding the core while spinning is no way out
+    on a loaded machine: the yield hands it to other jobs for whole time slices (measured 1.7 ms a
+    ``sched_yield`` at load average 7 on 2 cores).
+
+    So each wait either spins for at most ``window_s`` without yielding (then sleeps in ``select``)
+    or sleeps at once, and the policy keeps a moving average of how long the waits of each kind
+    took; it picks the kind with the shorter average, and every ``explore_every``-th wait tries the
+    other one, so a machine that becomes quiet (or loaded) is noticed within a few hundred steps.
+    Measured on a 2-core VM at load average 6-7: spinning always (with yields) 0.64-0.84x real time,
+    sleeping always 0.99-1.40x (docs/performance.md §4.1).
+
+    Parameters
+    ----------
+    window_s : float
+        The longest spin, s (0: never spin).
+    smoothing : float
+        Weight of the newest wait in its kind's average.
+    explore_every : int
+        One wait in this many is of the kind not chosen.
+    """
+
+    __slots__ = ("window_s", "smoothing", "explore_every", "typical_s", "_count", "_spinning")
+
+    def __init__(self, window_s: float, smoothing: float = 0.2, explore_every: int = 64):
+        self.window_s = float(window_s)
+        self.smoothing = float(smoothing)
+        self.explore_every = int(explore_every)
+        #: Moving average of the waits that spun (``True``) and of those that slept (``False``), s;
+        #: None until one of that kind was seen.
+        self.typical_s: dict = {True: None, False: None}
+        self._count = 0
+        self._spinning = True
+
+    @property
+    def spinning(self) -> bool:
+        """Whether the waits spin now (the kind with the shorter average; spinning while unknown)."""
+        spin, sleep = self.typical_s[True], self.typical_s[False]
+        return self.window_s > 0.0 and (spin is None or sleep is None or spin <= sleep)
+
+    def next_spin_s(self) -> float:
+        """The spin of the next wait, s: the chosen kind's, or the other's on an exploring wait."""
+        self._count += 1
+        spin = self.spinning
+        if self.window_s > 0.0 and self._count % self.explore_every == 0:
+            spin = not spin
+        self._spinning = spin
+        return self.window_s if spin else 0.0
+
+    def observe(self, waited_s: float) -> None:
+        """Fold in how long the last wait took (one that got something), s."""
+        kind = self._spinning
+        old = self.typical_s[kind]
+        self.typical_s[kind] = waited_s if old is None else old + self.smoothing * (waited_s - old)
+
+
+def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0, ready: list | None = None) -> bool:
     """Block until one of ``channels`` has something to read, or ``timeout`` seconds pass.
 
     For the first ``spin_s`` seconds the sockets are polled in a busy loop rather than slept on: a
     reply expected within tens of microseconds (lockstep) then costs no scheduler wake-up, which on
     loopback is most of a round trip. The spin is bounded by ``spin_s`` and yields the core every
     :data:`YIELD_EVERY_S`; after it the call sleeps in ``select`` for the rest of ``timeout``.
-    Returns True if something may be readable.
+    ``spin_s`` may be a :class:`SpinPolicy`, which chooses whether to spin (then without yielding)
+    and learns from the wait. Returns True if something may be readable; ``ready``, if given, is
+    filled with the channels that may be (so that a caller reads those and not every link: each
+    empty UDP socket tried costs a failing system call).
     """
     if _taken(channels):
+        if ready is not None:
+            ready.extend(ch for ch in channels if getattr(ch.link, "_early", None))
         return True
+    if isinstance(spin_s, SpinPolicy):
+        policy = spin_s
+        start = time.monotonic()
+        got = _wait(channels, timeout, policy.next_spin_s(), math.inf, ready)
+        if got:
+            policy.observe(time.monotonic() - start)
+        return got
+    return _wait(channels, timeout, spin_s, YIELD_EVERY_S, ready)
+
+
+def _wait(channels, timeout: float, spin_s: float, yield_every_s: float, ready: list | None) -> bool:
+    """:func:`wait` with a plain spin, yielding the core every ``yield_every_s`` while it spins."""
     fds = _fds(channels)
     now = time.monotonic()
     end = now + max(0.0, timeout)
@@ -521,23 +624,34 @@ def wait(channels, timeout: float, spin_s: float = 0.0) -> bool:
     try:
         if spin_s > 0.0:
             spin_end = min(end, now + spin_s)
-            next_yield = now + YIELD_EVERY_S
+            next_yield = now + yield_every_s
             readers = [getattr(ch.link, "try_read", None) for ch in channels]
-            if None in readers:                # a stream link: ask select
-                readers = [lambda: bool(select.select(fds, [], [], 0.0)[0])]
-            while True:
-                for ready in readers:
-                    if ready():
-                        return True
-                t = time.monotonic()
-                if t >= spin_end:
-                    break
-                if t >= next_yield:
-                    os.sched_yield()    # a spinning process must not keep a shared core from its peer
-                    next_yield = t + YIELD_EVERY_S
+            if None not in readers:
+                while True:
+                    for ch, took in zip(channels, readers):
+                        if took():
+                            if ready is not None:
+                                ready.append(ch)
+                            return True
+                    t = time.monotonic()
+                    if t >= spin_end:
+                        break
+                    if t >= next_yield:
+                        os.sched_yield()    # a spinning process must not keep a shared core from its peer
+                        next_yield = t + yield_every_s
+            else:                               # a stream link: ask select
+                while True:
+                    if select.select(fds, [], [], 0.0)[0]:
+                        break
+                    if time.monotonic() >= spin_end:
+                        break
         r, _, _ = select.select(fds, [], [], max(0.0, end - time.monotonic()))
     except InterruptedError:
+        if ready is not None:
+            ready.extend(channels)
         return True
+    if r and ready is not None:
+        ready.extend(ch for ch in channels if not set(ch.filenos()).isdisjoint(r))
     return bool(r)
 
 
