@@ -54,11 +54,11 @@ _COLOURS = {"main": "pitch_prop_orange", "tail": "yaw_prop_blue"}
 ROTOR_MASS = 1e-9
 
 
-def rotor_path():
-    """Path of models/rotor.xml."""
-    from twin.plants.mujoco_plant import models_dir
+def rotor_spec() -> mujoco.MjSpec:
+    """A fresh spec of models/rotor.xml, read from the models package like aero.xml."""
+    from twin.plants.mujoco_plant import model_spec
 
-    return models_dir() / "rotor.xml"
+    return model_spec("rotor.xml")
 
 
 def rigid_inertia(J: float, axis_in_beam: str) -> np.ndarray:
@@ -106,7 +106,7 @@ def attach_rotors(spec: mujoco.MjSpec, p: ParamSet, side_inertia: float) -> None
 
     for which in ROTORS:
         r = p.rotor(which)
-        child = mujoco.MjSpec.from_file(str(rotor_path()))
+        child = rotor_spec()
         body = child.body("rotor")
         body.mass = ROTOR_MASS
         body.inertia = [r.J / 2, r.J / 2, r.J]
