@@ -67,7 +67,8 @@ def main(args) -> int:
         check_run(scenarios.load(c), duration=args.duration)
     out = out_dir(args.out)
     start = time.monotonic()
-    runs = CASES if args.no_stand else CASES + (STAND_CASE[0],)
+    runs = CASES if args.no_stand else (STAND_CASE[0],) + CASES
+    # the stand twin's runs first: they are the longest (about twice a Case III run), so the pool ends together
     jobs = [(c, k) for c in runs for k in CONTROLLERS]
     bar = Progress(len(jobs), "reproduce", enabled=not args.quiet)
     bar.update(0, "starting")
