@@ -54,13 +54,6 @@ _COLOURS = {"main": "pitch_prop_orange", "tail": "yaw_prop_blue"}
 ROTOR_MASS = 1e-9
 
 
-def rotor_path():
-    """Path of models/rotor.xml."""
-    from twin.plants.mujoco_plant import models_dir
-
-    return models_dir() / "rotor.xml"
-
-
 def rigid_inertia(J: float, axis_in_beam: str) -> np.ndarray:
     """Diagonal inertia, in the beam frame, of a thin-disc rotor of spin inertia ``J`` (kg m^2) locked.
 
@@ -106,7 +99,8 @@ def attach_rotors(spec: mujoco.MjSpec, p: ParamSet, side_inertia: float) -> None
 
     for which in ROTORS:
         r = p.rotor(which)
-        child = mujoco.MjSpec.from_file(str(rotor_path()))
+        from twin.plants.mujoco_plant import model_spec
+        child = model_spec("rotor.xml")   # models/rotor.xml from the package (twin.models)
         body = child.body("rotor")
         body.mass = ROTOR_MASS
         body.inertia = [r.J / 2, r.J / 2, r.J]
