@@ -179,6 +179,16 @@ class StepLayout:
                 block[name] = values[slot]
         return memoryview(self._raw)[: n * self.step_size]
 
+    def payload_spans(self) -> list[tuple[int, int]]:
+        """Where each message's payload lies in a step of :meth:`encode`'s output: ``(offset, length)``
+        per message, in the order of :attr:`channel_ids` (row topics, then the fixed-payload topics).
+
+        What lets the live view (:mod:`twin.io.live`) send the very payloads the log writes, built
+        once by this layout, instead of encoding them a second way.
+        """
+        ends = self.topic_offsets[1:] + [self.step_size]
+        return [(start + MESSAGE_HEADER, end - start - MESSAGE_HEADER) for start, end in zip(self.topic_offsets, ends)]
+
     def index(self, base: int, n: int, log_ns: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Message-index entries of a batch encoded at offset ``base`` of a chunk: ``channel -> (times, offsets)``."""
         starts = base + np.arange(n, dtype=np.uint64) * np.uint64(self.step_size)

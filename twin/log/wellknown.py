@@ -239,6 +239,43 @@ def frame_transforms_block(log_ns: np.ndarray, theta: np.ndarray, psi: np.ndarra
     return block
 
 
+def pose_columns(channels) -> tuple | None:
+    """Where a recording's rows hold the beam's pose: the columns of (true theta, true psi,
+    measured theta, measured psi), None for an absent one; None if neither pair is complete.
+
+    The MCAP log and the live view draw ``/tf`` from these columns (:func:`pose_angles`).
+    """
+    idx = {n: i for i, n in enumerate(channels)}
+    if not ({"theta", "psi"} <= idx.keys() or {"meas_theta", "meas_psi"} <= idx.keys()):
+        return None
+    return tuple(idx.get(n) for n in ("theta", "psi", "meas_theta", "meas_psi"))
+
+
+def pose_angles(rows: np.ndarray, columns: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch and yaw angles (rad) to draw for each row: the true angle where it is known (finite),
+    else the measured one; ``columns`` from :func:`pose_columns`."""
+    th, ps, mth, mps = columns
+    return _prefer(rows, th, mth), _prefer(rows, ps, mps)
+
+
+def _prefer(rows: np.ndarray, true_col, meas_col) -> np.ndarray:
+    """The true angle where it is known (finite), else the measured one."""
+    true = rows[:, true_col] if true_col is not None else None
+    meas = rows[:, meas_col] if meas_col is not None else None
+    if true is None:
+        return meas
+    if meas is None:
+        return true
+    return np.where(np.isfinite(true), true, meas)
+
+
+def scene_for(meta: dict) -> bytes:
+    """The :func:`scene_update` of a run, its rotor arms from the run's parameters (metadata
+    ``params_values``: ``r_p``, ``r_y``, m) where it has them, else :data:`DEFAULT_ARM_M`."""
+    arms = meta.get("params_values") or {}
+    return scene_update(float(arms.get("r_p", DEFAULT_ARM_M)), float(arms.get("r_y", DEFAULT_ARM_M)))
+
+
 def log_message(log_ns: int, level: str, text: str) -> bytes:
     """A serialized ``foxglove.Log`` for one recorder event."""
     msg = Log(level=LEVELS.get(str(level).lower(), Log.UNKNOWN), message=str(text), name="aero-twin")

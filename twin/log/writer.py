@@ -152,7 +152,7 @@ class McapRecorder:
             sid = self._mcap.add_schema(topic.message, "protobuf", topic.schema_data())
             ids.append(self._mcap.add_channel(topic.topic, "protobuf", sid,
                                               {CHANNELS_KEY: json.dumps(list(topic.channels))}))
-        self._tf_cols = self._angle_columns()
+        self._tf_cols = wellknown.pose_columns(self._channels)
         self._tf_id = self._channel("/tf", wellknown.FRAME_TRANSFORMS) if self._tf_cols else None
         fixed = [(self._tf_id, wellknown.FRAME_TRANSFORMS_PAYLOAD)] if self._tf_cols else []
         self._layout = StepLayout(self._topics, ids, fixed, capacity=self._cap)
@@ -169,9 +169,7 @@ class McapRecorder:
             self._mcap.add_attachment("model.xml", "application/xml", self._model_xml.encode())
         self._mcap.flush()
         if self._scene_id is not None:
-            arms = run_meta.get("params_values") or {}
-            self._scene = wellknown.scene_update(float(arms.get("r_p", wellknown.DEFAULT_ARM_M)),
-                                                 float(arms.get("r_y", wellknown.DEFAULT_ARM_M)))
+            self._scene = wellknown.scene_for(run_meta)
         self._epoch_ns = time.time_ns() - time.perf_counter_ns()
         self._begin_wall = time.perf_counter()
         self._in_loop = bool(self.writes_in_loop)
@@ -295,13 +293,6 @@ class McapRecorder:
         sid = self._mcap.add_schema(name, "protobuf", wellknown.schema_data(cls))
         return self._mcap.add_channel(topic, "protobuf", sid)
 
-    def _angle_columns(self):
-        """Columns for the beam's pose: (true theta, true psi, measured theta, measured psi), or None."""
-        idx = {n: i for i, n in enumerate(self._channels)}
-        if not ({"theta", "psi"} <= idx.keys() or {"meas_theta", "meas_psi"} <= idx.keys()):
-            return None
-        return tuple(idx.get(n) for n in ("theta", "psi", "meas_theta", "meas_psi"))
-
     def _new_buffer(self):
         self._buf = np.empty((self._cap, len(self._channels)))
         self._pub = np.empty(self._cap, dtype=np.uint64)
@@ -382,8 +373,7 @@ class McapRecorder:
         if n:
             fixed = ()
             if self._tf_cols is not None:
-                th, ps, mth, mps = self._tf_cols
-                fixed = (wellknown.frame_transforms_slots(log_ns, _prefer(rows, th, mth), _prefer(rows, ps, mps)),)
+                fixed = (wellknown.frame_transforms_slots(log_ns, *wellknown.pose_angles(rows, self._tf_cols)),)
             records = self._layout.encode(rows, first_seq, log_ns, pub, fixed)
             index.update(self._layout.index(0, n, log_ns))
         parts = []
@@ -411,13 +401,3 @@ class McapRecorder:
         if index:
             self._mcap.write_chunk(records, index)
 
-
-def _prefer(rows: np.ndarray, true_col, meas_col) -> np.ndarray:
-    """The true angle where it is known (finite), else the measured one."""
-    true = rows[:, true_col] if true_col is not None else None
-    meas = rows[:, meas_col] if meas_col is not None else None
-    if true is None:
-        return meas
-    if meas is None:
-        return true
-    return np.where(np.isfinite(true), true, meas)

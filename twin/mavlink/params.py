@@ -185,13 +185,24 @@ class ParamServer:
             self.send(self.table.value_message(name))
 
     def _set(self, msg) -> None:
-        name = _param_name(msg.param_id)
+        self.apply(_param_name(msg.param_id), float(msg.param_value))
+
+    def apply(self, name: str, value: float) -> tuple[bool, str]:
+        """A PARAM_SET of ``name`` to ``value``, from whichever link (MAVLink, or Foxglove through
+        :mod:`twin.io.live`): checked, applied or refused, told (``notify``) and echoed in PARAM_VALUE
+        on every link, so every link sees what is in force.
+
+        Returns
+        -------
+        (bool, str)
+            Whether it was accepted, and why not ('' when accepted).
+        """
         if name not in self.table:
             self.refused += 1
             if self.notify:
                 self.notify(mavlink.MAV_SEVERITY_WARNING, f"no parameter {name}")
-            return
-        ok, why = self.table.set(name, float(msg.param_value))
+            return False, f"no parameter {name}"
+        ok, why = self.table.set(name, float(value))
         if ok:
             self.changed += 1
             if self.notify:
@@ -201,3 +212,4 @@ class ParamServer:
             if self.notify:
                 self.notify(mavlink.MAV_SEVERITY_WARNING, f"refused {why}")
         self.send(self.table.value_message(name))
+        return ok, why
