@@ -32,6 +32,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
     Microseconds per ``update()`` of each controller, replaying the measurements of a Case I run.
 ``mavlink_lockstep_realtime_factor`` (>= 10), ``mavlink_realtime_p99_latency_ms`` (<= 2)
     From :mod:`twin.mavlink.bench` (a vehicle process on loopback).
+``foxglove_realtime_p99_latency_ms`` (<= 2)
+    The realtime vehicle's p99 command latency again, with the vehicle serving Foxglove and one
+    Foxglove client (another process) subscribed to every channel at the full 1 kHz
+    (:func:`twin.mavlink.bench.realtime_latency` with ``foxglove=True``; the rate it received is in
+    the details).
 ``render_fps`` (>= 60)
     From :func:`twin.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
 
@@ -60,7 +65,8 @@ from twin.errors import UserError
 TARGETS = {
     "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
     "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
-    "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
+    "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "foxglove_realtime_p99_latency_ms": ("<=", 2.0),
+    "render_fps": (">=", 60.0),
 }
 
 
@@ -360,18 +366,28 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
         from twin.mavlink import bench as mb
     except ImportError as exc:
         reason = f"twin.mavlink.bench is not importable ({exc})"
-        return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason}
+        return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason,
+                    "foxglove_realtime_p99_latency_ms": reason}
     figures, missing, details = {}, {}, {}
-    for key, fn, field_name, best in (("mavlink_lockstep_realtime_factor", "lockstep_realtime_factor",
-                                       "realtime_factor", max),
-                                      ("mavlink_realtime_p99_latency_ms", "realtime_latency", "latency_p99_ms", min)):
+    for key, fn, field_name, best, kw in (
+            ("mavlink_lockstep_realtime_factor", "lockstep_realtime_factor", "realtime_factor", max, {}),
+            ("mavlink_realtime_p99_latency_ms", "realtime_latency", "latency_p99_ms", min, {}),
+            ("foxglove_realtime_p99_latency_ms", "realtime_latency", "latency_p99_ms", min, {"foxglove": True})):
         if not hasattr(mb, fn):
             missing[key] = f"twin.mavlink.bench has no {fn}()"
             continue
+        if kw.get("foxglove"):
+            try:
+                import foxglove  # noqa: F401  (the live extra)
+                import websockets  # noqa: F401
+            except ImportError as exc:
+                figures[key] = None
+                missing[key] = f"the live extra is not installed ({exc})"
+                continue
         runs, failures = [], []
         for _ in range(repeats):
             try:
-                doc = getattr(mb, fn)(seconds)
+                doc = getattr(mb, fn)(seconds, **kw)
             except (UserError, RuntimeError, OSError, TimeoutError, ValueError) as exc:
                 failures.append(f"{fn}() failed: {exc}")
                 continue
@@ -382,7 +398,8 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
         if runs:
             chosen = best(runs, key=lambda d: d[field_name])
             figures[key] = chosen[field_name]
-            details[fn] = dict(chosen, runs=[d[field_name] for d in runs], failed_runs=failures)
+            details[fn + ("_foxglove" if kw else "")] = dict(chosen, runs=[d[field_name] for d in runs],
+                                                              failed_runs=failures)
         else:
             figures[key] = None
             missing[key] = "; ".join(failures) or f"{fn}() did not run"
@@ -445,11 +462,13 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     say("controllers: update() over a Case I run")
     out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
 
-    say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
+    say(f"MAVLink: lockstep and realtime vehicle processes on loopback (realtime also with a Foxglove client), "
+        f"{repeats}x")
     mv, missing = mavlink(2.0 if quick else 10.0, repeats)
     details["mavlink"] = mv.pop("_details", {})
     out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
     out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
+    out["foxglove_realtime_p99_latency_ms"] = mv.get("foxglove_realtime_p99_latency_ms")
     unavailable.update(missing)
 
     say("render: offscreen frames and H.264")
@@ -486,7 +505,8 @@ def table(doc: dict) -> str:
         rows.append((f"batch_rollout_seconds_per_s[n={n}]", fmt(v), "", ""))
     for name, v in doc.get("controller_update_us", {}).items():
         rows.append((f"controller_update_us[{name}]", fmt(v), "", ""))
-    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms",
+                "foxglove_realtime_p99_latency_ms", "render_fps"):
         rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(w[i]) for i in range(4)).rstrip() for r in rows]

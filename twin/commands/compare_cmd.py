@@ -27,6 +27,8 @@ def register(sub) -> None:
     p.add_argument("--controllers", default=",".join(CONTROLLER_CHOICES), metavar="LIST",
                    help="comma-separated controllers to compare (default: %(default)s)")
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default: %(default)s)")
+    from twin.commands.live_options import add_live_options
+    add_live_options(p)
     p.set_defaults(func=main)
 
 
@@ -40,8 +42,19 @@ def main(args) -> int:
     if bad or not names:
         raise UserError(f"--controllers: unknown controller(s) {', '.join(bad) or '(none given)'}; "
                         f"choose from {', '.join(CONTROLLER_CHOICES)}.")
+    from twin.commands.live_options import LiveSession
     sc = scenarios.load(args.scenario)
     out = out_dir(args.out)
+    live = LiveSession(args, f"aero-twin compare {sc.name}", quiet=args.quiet)
+    try:
+        _compare(args, sc, names, out, live, comparison_figures, error_table)
+        live.linger()
+    finally:
+        live.close()
+    return 0
+
+
+def _compare(args, sc, names, out, live, comparison_figures, error_table) -> None:
     bar = Progress(len(names), f"compare {sc.name} on {args.plant}", enabled=not args.quiet)
     results = {}
     try:
@@ -50,6 +63,7 @@ def main(args) -> int:
                 sc, name, args.plant, params=args.params, controller_params=args.controller_params,
                 duration=args.duration, seed=args.seed, realistic=True if args.realistic_sensors else None,
                 progress=lambda f, i=i, name=name: bar.update(i + f, name), engine=args.engine,
+                recorders=live.recorders(),
                 make_recorders=None if args.no_log else mcap_log(out / f"{name}.mcap", command_line()))
     finally:
         bar.close()
@@ -59,5 +73,4 @@ def main(args) -> int:
     table = error_table({sc.name: summaries})
     (out / "table.md").write_text(table + "\n")
     print(table)
-    print(f"wrote figures, table.md and summary.json in {out}")
-    return 0
+    print(f"wrote figures, table.md and summary.json in {out}", flush=True)

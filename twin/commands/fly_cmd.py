@@ -47,6 +47,8 @@ def register(sub) -> None:
     p.add_argument("--no-log", action="store_true", help="do not write DIR/run.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--out", default="out/fly", metavar="DIR", help="output directory (default: %(default)s)")
+    from twin.commands.live_options import add_live_options
+    add_live_options(p)
     p.set_defaults(func=main)
 
 
@@ -67,6 +69,24 @@ def main(args) -> int:
     sc = scenarios.load(args.scenario)
     key = load_key(args.signing_key) if args.signing_key else None
     out = out_dir(args.out)
+    from twin.commands.live_options import LiveSession
+    mailbox = bridge = None
+    if args.live is not None:       # the controller's parameters in Foxglove, applied between steps
+        from twin.io.live.mailbox import Mailbox
+        from twin.io.live.tuning import ParamBridge
+        mailbox = Mailbox()
+        bridge = ParamBridge(None, mailbox)
+    live = LiveSession(args, f"aero-twin fly {sc.name} {args.controller}", quiet=args.quiet, listener=bridge)
+    try:
+        status = _fly(args, sc, key, out, live, mailbox, bridge, paper_figures)
+        if status == 0:
+            live.linger()
+    finally:
+        live.close()
+    return status
+
+
+def _fly(args, sc, key, out, live, mailbox, bridge, paper_figures) -> int:
     bar = Progress(1.0, f"{sc.name} {args.controller} over {args.connect}", enabled=not args.quiet)
 
     def log(level, text):
@@ -79,7 +99,8 @@ def main(args) -> int:
         res = fly_scenario(sc, args.controller, args.connect, controller_params=args.controller_params,
                            duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, key=key,
-                           recorders=_recorders(args, out), progress=bar.update, log=log)
+                           recorders=_recorders(args, out) + live.recorders(mailbox), progress=bar.update, log=log,
+                           on_plant=(lambda plant: bridge.bind(plant.server)) if bridge is not None else None)
     except VehicleStopped as exc:
         res = getattr(exc, "result", None)
         if res is None:

@@ -7,6 +7,7 @@ import argparse
 from twin import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
                                   add_video_option, command_line, write_video)
+from twin.commands.live_options import LiveSession, add_live_options
 from twin.experiment import mcap_log, out_dir, run_scenario
 from twin.progress import Progress
 from twin.summary import write_summary
@@ -24,7 +25,8 @@ def register(sub) -> None:
         epilog="Examples:\n"
                "  aero-twin run --scenario case1 --out out/case1\n"
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
-               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine",
+               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine\n"
+               "  aero-twin run --scenario case1 --live 8765      watch it in Foxglove at ws://127.0.0.1:8765",
     )
     add_scenario(p)
     p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
@@ -33,6 +35,7 @@ def register(sub) -> None:
     add_run_options(p)
     add_video_option(p, "the run")
     p.add_argument("--out", default="out/run", metavar="DIR", help="output directory (default: %(default)s)")
+    add_live_options(p)
     p.set_defaults(func=main)
 
 
@@ -41,12 +44,23 @@ def main(args) -> int:
     check_duration(args.duration)
     sc = scenarios.load(args.scenario)
     out = out_dir(args.out)
+    live = LiveSession(args, f"aero-twin run {sc.name} {args.controller}", quiet=args.quiet)
+    try:
+        _run(args, sc, out, live, paper_figures)
+        live.linger()
+    finally:
+        live.close()
+    return 0
+
+
+def _run(args, sc, out, live, paper_figures) -> None:
     bar = Progress(1.0, f"{sc.name} {args.controller} on {args.plant}", enabled=not args.quiet)
     try:
         res = run_scenario(sc, args.controller, args.plant, params=args.params,
                            controller_params=args.controller_params, duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, progress=bar.update,
-                           engine=args.engine, make_recorders=None if args.no_log else mcap_log(out / "run.mcap", command_line()))
+                           engine=args.engine, recorders=live.recorders(),
+                           make_recorders=None if args.no_log else mcap_log(out / "run.mcap", command_line()))
     finally:
         bar.close()
     write_summary(res.summary, out / "summary.json")
@@ -58,5 +72,5 @@ def main(args) -> int:
     if args.video:
         write_video(res.recording, out / "video.mp4", args.quiet)
     logged = "" if args.no_log else f", the log {out / 'run.mcap'}"
-    print(f"wrote {out / 'summary.json'}{logged} and {len(figs)} figures{' and video.mp4' if args.video else ''} in {out}")
-    return 0
+    print(f"wrote {out / 'summary.json'}{logged} and {len(figs)} figures{' and video.mp4' if args.video else ''} in {out}",
+          flush=True)

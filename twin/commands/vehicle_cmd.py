@@ -78,6 +78,10 @@ def register(sub) -> None:
                         "benchmark runs without)")
     p.add_argument("--stats-json", default=None, metavar="FILE",
                    help="write the counters and the latency / lateness percentiles here when stopping")
+    p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                   help="also serve Foxglove's WebSocket protocol on HOST:PORT (HOST 127.0.0.1 unless given): the "
+                        "log's topics live, the parameters above as Foxglove parameters, arm/disarm/reset as "
+                        "services (docs/live.md)")
     p.add_argument("--quiet", action="store_true", help="print only errors")
     p.set_defaults(func=main)
 
@@ -151,8 +155,13 @@ def main(args) -> int:
             print(f"vehicle: {text}", file=sys.stderr, flush=True)
 
     mcap_path = log_path(args)            # checked before any link opens or the stand is touched
+    fox_address = None
+    if args.foxglove is not None:
+        from twin.io.live.server import parse_address
+        fox_address = parse_address(args.foxglove, "--foxglove")
     factory, simulated = plant_factory(args)
     channels = []
+    links = []            # the Foxglove server, closed with the MAVLink links
     try:
         control = open_channel(args.listen, "control", *P.VEHICLE_ID, key=key, link_id=1)
         channels.append(control)
@@ -168,6 +177,12 @@ def main(args) -> int:
         vehicle = Vehicle(factory, control, channels[1:], mode=args.mode, simulated=simulated,
                           command_timeout_s=args.cmd_timeout, heartbeat_timeout_s=args.hb_timeout, log=log,
                           recorder=recorder)
+        if fox_address is not None:
+            from twin.io.live.vehicle_link import attach
+            foxglove = attach(vehicle, *fox_address)
+            links.append(foxglove)
+            if not args.quiet:
+                print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)
         if args.gcs_rate is not None:
             ok, why = vehicle.table.set("GCS_RATE", args.gcs_rate)
             if not ok:
@@ -185,7 +200,7 @@ def main(args) -> int:
         finally:
             signal.signal(signal.SIGTERM, previous)
     finally:
-        for ch in channels:
+        for ch in channels + links:
             ch.close()
     if args.stats_json:
         write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate)

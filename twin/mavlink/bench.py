@@ -7,10 +7,13 @@
 :func:`realtime_latency`
     A realtime vehicle at the control rate: command latency (measurement sent -> the command
     answering it received, at the vehicle) and tick lateness, p50 / p99 (target: p99 under 2 ms at
-    1 kHz on loopback).
+    1 kHz on loopback). With ``foxglove=True`` the vehicle also serves Foxglove
+    (``--foxglove``) and a Foxglove client in a third process (:mod:`twin.io.live.probe`)
+    subscribes to every channel for the whole flight: the same figures with the live view at the
+    full 1 kHz (issue 17: p99 still under 2 ms), and the rate the client received.
 
 Both start ``aero-twin vehicle`` as a subprocess on a free loopback port and stop it afterwards.
-``python -m twin.mavlink.bench [SECONDS]`` prints both as JSON.
+``python -m twin.mavlink.bench [SECONDS]`` prints all three as JSON.
 """
 
 from __future__ import annotations
@@ -41,12 +44,15 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def vehicle_process(mode: str, *, backend: str = "twin", params: str = "paper", rate_hz: float = 1000.0,
-                    stats_path: Path | None = None, limit_s: float = 600.0):
-    """``aero-twin vehicle`` in its own process on a free loopback port; yields the URL to connect to."""
+                    stats_path: Path | None = None, limit_s: float = 600.0, foxglove_port: int | None = None):
+    """``aero-twin vehicle`` in its own process on a free loopback port; yields the URL to connect to.
+    ``foxglove_port``: it also serves Foxglove there (``--foxglove``)."""
     port = _free_port()
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
            "--rate", repr(rate_hz), "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--no-log",
            "--duration", repr(limit_s), "--quiet"]
+    if foxglove_port is not None:
+        cmd += ["--foxglove", str(foxglove_port)]
     if stats_path is not None:
         cmd += ["--stats-json", str(stats_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -97,9 +103,47 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     }
 
 
+def _tcp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@contextlib.contextmanager
+def foxglove_client(port: int, seconds: float):
+    """A Foxglove client (:mod:`twin.io.live.probe`) in its own process, subscribed to every channel of
+    ``ws://127.0.0.1:port`` for ``seconds``; yields a dict that holds its report once it has left."""
+    report: dict = {}
+    cmd = [sys.executable, "-m", "twin.io.live.probe", f"ws://127.0.0.1:{port}", "--seconds", repr(seconds)]
+    end = time.monotonic() + 10.0
+    while True:      # the vehicle process needs a moment to listen
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            break
+        except OSError:
+            if time.monotonic() > end:
+                raise UserError(f"the benchmark's vehicle did not serve Foxglove on port {port}")
+            time.sleep(0.1)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)    # connected and subscribed before the flight starts
+    try:
+        yield report
+    finally:
+        out, err = proc.communicate(timeout=seconds + 30)
+        if proc.returncode != 0:
+            raise UserError(f"the benchmark's Foxglove client failed: {err.strip().splitlines()[-1:]}")
+        report.update(json.loads(out))
+
+
 def realtime_latency(seconds: float = 10.0, *, scenario: str = "case1", controller: str = "learning",
-                     rate_hz: float = 1000.0) -> dict:
+                     rate_hz: float = 1000.0, foxglove: bool = False) -> dict:
     """A realtime MuJoCo twin at ``rate_hz`` flown for ``seconds``: latency and jitter, in ms.
+
+    ``foxglove``: with the vehicle serving Foxglove and a client subscribed to everything (the
+    result then also has ``foxglove_state_hz``, the rate of ``/aero/state`` the client received, and
+    ``foxglove_messages``, per topic).
 
     Returns
     -------
@@ -109,15 +153,26 @@ def realtime_latency(seconds: float = 10.0, *, scenario: str = "case1", controll
         schedule), ``held_measurements`` (lost on the way), ``failsafes``, ``steps``.
     """
     sc = scenarios.load(scenario).replace(control_rate_hz=float(rate_hz))
+    fox_port = _tcp_port() if foxglove else None
+    client: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         stats_path = Path(tmp) / "vehicle.json"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with vehicle_process("realtime", params=sc.params, rate_hz=rate_hz, stats_path=stats_path) as url:
-                fly = fly_scenario(sc, controller, url, duration=seconds)
+            with vehicle_process("realtime", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
+                                 foxglove_port=fox_port) as url:
+                if foxglove:
+                    with foxglove_client(fox_port, seconds + 2.0) as client:
+                        fly = fly_scenario(sc, controller, url, duration=seconds)
+                else:
+                    fly = fly_scenario(sc, controller, url, duration=seconds)
         doc = json.loads(stats_path.read_text())
     lat, late = doc.get("latency") or {}, doc.get("lateness") or {}
-    return {
+    extra = {}
+    if foxglove:
+        extra = {"foxglove_state_hz": client.get("rate_hz", {}).get("/aero/state"),
+                 "foxglove_messages": client.get("messages", {}), "foxglove_client_seconds": client.get("seconds")}
+    return {**extra,
         "scenario": sc.name, "controller": controller, "rate_hz": rate_hz, "steps": fly.summary["steps"],
         "latency_p50_ms": lat.get("p50_ms"), "latency_p99_ms": lat.get("p99_ms"), "latency_max_ms": lat.get("max_ms"),
         "lateness_p50_ms": late.get("p50_ms"), "lateness_p99_ms": late.get("p99_ms"),
@@ -129,7 +184,8 @@ def realtime_latency(seconds: float = 10.0, *, scenario: str = "case1", controll
 def main(argv=None) -> int:
     args = sys.argv[1:] if argv is None else argv
     seconds = float(args[0]) if args else 10.0
-    out = {"lockstep": lockstep_realtime_factor(seconds), "realtime": realtime_latency(seconds)}
+    out = {"lockstep": lockstep_realtime_factor(seconds), "realtime": realtime_latency(seconds),
+           "realtime_with_foxglove": realtime_latency(seconds, foxglove=True)}
     print(json.dumps(out, indent=2))
     return 0
 

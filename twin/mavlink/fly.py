@@ -86,8 +86,11 @@ class FlyResult(RunResult):
 def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
-                 connect_timeout_s: float = 5.0) -> FlyResult:
+                 connect_timeout_s: float = 5.0, on_plant=None) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
+
+    ``on_plant(plant)``, if given, is called with the :class:`RemotePlant` once the link is up
+    (``fly --live`` serves the controller's parameter table, ``plant.server``, in Foxglove).
 
     Raises
     ------
@@ -106,6 +109,8 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     try:
         plant = RemotePlant(channel, tunables=controller_table(controller), log=log,
                             connect_timeout_s=connect_timeout_s)
+        if on_plant is not None:
+            on_plant(plant)
         if not math.isclose(plant.control_period, sc.control_period, rel_tol=1e-6):
             raise UserError(f"the vehicle runs at {1 / plant.control_period:g} Hz but scenario '{sc.name}' at "
                             f"{sc.control_rate_hz:g} Hz; start the vehicle with --rate {sc.control_rate_hz:g}.")

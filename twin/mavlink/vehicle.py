@@ -142,6 +142,9 @@ class Vehicle:
         self._boot_steps = 0
         self.table = vehicle_table(self)
         self.params = ParamServer(self.table, P.VEHICLE_ID, self.broadcast, self.notify)
+        #: Called with no arguments in the vehicle's thread between ticks (every realtime tick, every
+        #: lockstep poll): where another front end (Foxglove, twin.io.live.vehicle_link) acts on it.
+        self.between_ticks: list[Callable[[], None]] = []
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: self._on_command,
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -487,6 +490,8 @@ class Vehicle:
 
     # -- housekeeping --------------------------------------------------------------------------------
     def _housekeeping(self, now: float) -> None:
+        for hook in self.between_ticks:
+            hook()
         if self.armed and self.heartbeat.lost(now):
             self.disarm(f"no controller heartbeat for {self.heartbeat.timeout_s:g} s", failsafe=True)
         if now >= self._next_housekeeping:

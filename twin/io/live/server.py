@@ -13,6 +13,7 @@ the process never queues without bound (:data:`BACKLOG`).
 from __future__ import annotations
 
 import ipaddress
+import time
 
 from twin.errors import UserError
 
@@ -95,6 +96,7 @@ class LiveServer:
         self.host = host
         self.port = self._server.port
         self._stopped = False
+        self._last_status = ("", -1.0)
 
     @property
     def url(self) -> str:
@@ -107,8 +109,11 @@ class LiveServer:
         from foxglove import StatusLevel
         lv = {"warning": StatusLevel.Warning, "warn": StatusLevel.Warning, "error": StatusLevel.Error,
               "fatal": StatusLevel.Error, "critical": StatusLevel.Error}.get(str(level).lower(), StatusLevel.Info)
-        if not self._stopped:
-            self._server.publish_status(str(text), lv)
+        now = time.monotonic()
+        if self._stopped or (text == self._last_status[0] and now - self._last_status[1] < 0.5):
+            return        # the same text from two paths at once (a refusal told by the vehicle and the bridge)
+        self._last_status = (text, now)
+        self._server.publish_status(str(text), lv)
 
     def publish_parameters(self, parameters: list) -> None:
         """Parameter values to the clients subscribed to them."""
