@@ -33,7 +33,7 @@ class LiveSession:
     """
 
     def __init__(self, args, name: str, quiet: bool = False, listener=None):
-        from twin.errors import UserError
+        from twin.core.errors import UserError
         self.args = args
         self.quiet = quiet
         self.server = None

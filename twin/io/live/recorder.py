@@ -1,9 +1,9 @@
-"""The live view of a run: a :class:`twin.recording.Recorder` that publishes what the MCAP log writes.
+"""The live view of a run: a :class:`twin.core.recording.Recorder` that publishes what the MCAP log writes.
 
 Same topics, same schemas, same bytes: the row topics and their protobuf schemas come from
-:func:`twin.log.schemas.row_topics`, the payloads of every step (row topics and ``/tf``) are laid
-out by the log's own :class:`twin.log.chunks.StepLayout` and cut out of its records
-(:meth:`~twin.log.chunks.StepLayout.payload_spans`), the 3D scene is :func:`twin.log.wellknown.scene_for`
+:func:`twin.io.log.schemas.row_topics`, the payloads of every step (row topics and ``/tf``) are laid
+out by the log's own :class:`twin.io.log.chunks.StepLayout` and cut out of its records
+(:meth:`~twin.io.log.chunks.StepLayout.payload_spans`), the 3D scene is :func:`twin.io.log.wellknown.scene_for`
 (the body sizes of models/aero.xml) and events are ``foxglove.Log`` messages on ``/log``. So
 docs/foxglove-layout.json shows a live run exactly as it shows its log; the log time of a message is
 the step's time ``t``, as in the log.
@@ -28,9 +28,9 @@ import time
 
 import numpy as np
 
-from twin.log import wellknown
-from twin.log.chunks import StepLayout, log_times_ns
-from twin.log.schemas import CHANNELS_KEY, row_topics
+from twin.io.log import wellknown
+from twin.io.log.chunks import StepLayout, log_times_ns
+from twin.io.log.schemas import CHANNELS_KEY, row_topics
 
 #: A realtime loop's steps are published this often, s (steps gathered in between).
 BATCH_S = 0.005
@@ -252,7 +252,7 @@ class TeeRecorder:
             r.record(row)
 
     def record_block(self, rows):
-        from twin.recording import record_block
+        from twin.core.recording import record_block
         for r in self.recorders:
             record_block(r, rows)
 

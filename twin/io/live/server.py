@@ -15,7 +15,7 @@ from __future__ import annotations
 import ipaddress
 import time
 
-from twin.errors import UserError
+from twin.core.errors import UserError
 
 #: Default host: loopback only (the server has no authentication; docs/live.md).
 DEFAULT_HOST = "127.0.0.1"

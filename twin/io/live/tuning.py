@@ -1,7 +1,7 @@
 """MAVLink parameters as Foxglove parameters: one table, one set of checks, both links told.
 
 :class:`ParamBridge` is the Foxglove server's listener for parameters. It serves the
-:class:`~twin.mavlink.params.ParamTable` behind a :class:`~twin.mavlink.params.ParamServer` (the
+:class:`~twin.io.mavlink.param_protocol.ParamTable` behind a :class:`~twin.io.mavlink.param_protocol.ParamServer` (the
 vehicle's, or ``fly``'s controller's) under the same names (``VOLT_MAX``, ``ALPHA_P1``, ...). A set
 from Foxglove's Parameters panel is carried out in the owner's thread (:class:`Mailbox`) by
 :meth:`ParamServer.apply`, the very function a MAVLink PARAM_SET goes through: the same range,
@@ -31,17 +31,17 @@ def _listener_base():
 
 
 class ParamBridge(_listener_base()):
-    """Foxglove's parameter requests on a :class:`~twin.mavlink.params.ParamServer`.
+    """Foxglove's parameter requests on a :class:`~twin.io.mavlink.param_protocol.ParamServer`.
 
     Parameters
     ----------
-    server : twin.mavlink.params.ParamServer
+    server : twin.io.mavlink.param_protocol.ParamServer
     mailbox : Mailbox
         Run by the owner of ``server`` (the vehicle's thread, the loop's thread).
     """
 
     def __init__(self, server, mailbox: Mailbox):
-        from twin.mavlink.params import ParamTable
+        from twin.io.mavlink.param_protocol import ParamTable
         self.params = None
         self.table = ParamTable([])
         self.mailbox = mailbox

@@ -1,6 +1,6 @@
 """``aero-twin vehicle --foxglove``: the vehicle's live view, parameters and commands in Foxglove.
 
-:func:`attach` gives a :class:`~twin.mavlink.vehicle.Vehicle` a Foxglove server with
+:func:`attach` gives a :class:`~twin.io.mavlink.vehicle.Vehicle` a Foxglove server with
 
 - the vehicle's log rows (true and measured state, applied volts, disturbance, armed, failsafe,
   latency, lateness) as the topics and schemas of its MCAP log (:class:`LiveRecorder`), every step;
@@ -39,8 +39,8 @@ from twin.io.live.mailbox import Mailbox, MailboxClosed
 from twin.io.live.recorder import LiveRecorder, TeeRecorder
 from twin.io.live.server import LiveServer
 from twin.io.live.tuning import ParamBridge
-from twin.mavlink import protocol as P
-from twin.mavlink.frames import Frame
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.frames import Frame
 
 #: The MAVLink identity Foxglove's commands come from: a ground station's system id (255) and
 #: MAV_COMP_ID_USER1.
