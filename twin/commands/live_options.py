@@ -51,8 +51,10 @@ class LiveSession:
         self.server = LiveServer(host, port, name=name, listener=listener)
         if listener is not None:
             listener.live = self.server
-        self._say(f"live: Foxglove on {self.server.url} (open connection, Foxglove WebSocket; layout "
-                  f"docs/foxglove-layout.json){'' if speed == 1 else f', {speed:g}x real time' if speed else ', unpaced'}")
+        # said even with --quiet: with --live 0 it is the only way to learn the port
+        print(f"live: Foxglove on {self.server.url} (open connection, Foxglove WebSocket; layout "
+              f"docs/foxglove-layout.json){'' if speed == 1 else f', {speed:g}x real time' if speed else ', unpaced'}",
+              file=sys.stderr, flush=True)
 
     def recorders(self, mailbox=None) -> list:
         """``[the live recorder]`` (the same one for every run of the command), or ``[]``."""

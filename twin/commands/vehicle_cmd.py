@@ -181,8 +181,7 @@ def main(args) -> int:
             from twin.io.live.vehicle_link import attach
             foxglove = attach(vehicle, *fox_address)
             links.append(foxglove)
-            if not args.quiet:
-                print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)
+            print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)  # even --quiet: the port
         if args.gcs_rate is not None:
             ok, why = vehicle.table.set("GCS_RATE", args.gcs_rate)
             if not ok:

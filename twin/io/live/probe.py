@@ -135,6 +135,10 @@ class FoxgloveClient:
         await self.ws.send(json.dumps({"op": "setParameters", "parameters": params, "id": rid}))
         return await asyncio.wait_for(fut, timeout_s)
 
+    async def subscribe_parameters(self, names=()) -> None:
+        """Ask to be told when these parameters change (all for no names): ``parameters`` follows."""
+        await self.ws.send(json.dumps({"op": "subscribeParameterUpdates", "parameterNames": list(names)}))
+
     async def call_service(self, name: str, request: dict, timeout_s: float = 5.0) -> dict:
         """Call service ``name`` with a JSON request; its JSON response."""
         svc = self.services[name]
