@@ -132,6 +132,14 @@ def test_run_live_serves_the_logs_topics_and_schemas_every_step_at_real_time(tmp
     scene = message_class(next(ch for ch in c.channels.values() if ch["topic"] == "/aero/scene")).FromString(
         c.messages["/aero/scene"][0][2])
     assert {e.id for e in scene.entities} == {"base", "yoke", "beam"}
+    # docs/foxglove-layout.json: every topic and field it plots is served, with that field
+    layout = (ROOT / "docs" / "foxglove-layout.json").read_text()
+    by_topic = {ch["topic"]: ch for ch in c.channels.values()}
+    for path in set(re.findall(r'"(/(?:aero|tf|log)[^"]*)"', layout)):
+        topic, _, field = path.partition(".")
+        assert topic in by_topic, path
+        if field:
+            assert field.split(".")[0] in message_class(by_topic[topic]).DESCRIPTOR.fields_by_name, path
 
 
 def test_two_clients_one_leaving_mid_run_and_the_server_serving_after_the_run(tmp_path):

@@ -54,31 +54,48 @@ def _run(plant_kind: str, duration: float, recorders, engine: str = "auto") -> f
         plant.close()
 
 
-def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int = 3, engine: str = "auto") -> dict:
+def measure(plant_kind: str = "analytic", duration: float = 60.0, repeats: int = 3, engine: str = "auto",
+            sdk: bool = False) -> dict:
     """Best-of-``repeats`` wall times with and without the MCAP log.
 
     ``engine`` as in :func:`twin.sim.loop.run_loop`: the compiled loop (``auto``, where it builds) gives
     the recorder its writer thread, the Python loop writes the chunks in the loop's thread.
 
+    ``sdk``: also with the same log written by foxglove-sdk's MCAP writer
+    (:class:`twin.io.live.sdk_mcap.SdkMcapRecorder`), interleaved with the other two.
+
     Returns
     -------
     dict
         ``steps``, ``without_log_s``, ``with_log_s``, ``overhead_fraction``, ``us_per_step``,
-        ``file_bytes``.
+        ``file_bytes``; with ``sdk`` also ``sdk_with_log_s``, ``sdk_overhead_fraction``,
+        ``sdk_us_per_step``, ``sdk_file_bytes``.
     """
     steps = int(round(duration / 1e-3))
-    plain, logged, size = [], [], 0
+    plain, logged, by_sdk, size, sdk_size = [], [], [], 0, 0
     from twin.sim.experiment import mcap_log
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.mcap"
+        sdk_path = Path(tmp) / "sdk.mcap"
         for _ in range(repeats):
             plain.append(_run(plant_kind, duration, (), engine))
             logged.append(_run(plant_kind, duration, mcap_log(path)(params.load("paper")), engine))  # as `run` logs
             size = path.stat().st_size
+            if sdk:
+                from twin.io.live.sdk_mcap import SdkMcapRecorder
+                from twin.plants.mujoco_plant import model_xml
+                by_sdk.append(_run(plant_kind, duration,
+                                   [SdkMcapRecorder(sdk_path, model_xml=model_xml(params.load("paper")))], engine))
+                sdk_size = sdk_path.stat().st_size
     a, b = min(plain), min(logged)
-    return {"steps": steps, "without_log_s": a, "with_log_s": b, "overhead_fraction": (b - a) / a,
-            "us_per_step": (b - a) / steps * 1e6, "file_bytes": size}
+    out = {"steps": steps, "without_log_s": a, "with_log_s": b, "overhead_fraction": (b - a) / a,
+           "us_per_step": (b - a) / steps * 1e6, "file_bytes": size}
+    if sdk:
+        c = min(by_sdk)
+        out.update({"sdk_with_log_s": c, "sdk_overhead_fraction": (c - a) / a, "sdk_us_per_step": (c - a) / steps * 1e6,
+                    "sdk_file_bytes": sdk_size})
+    return out
 
 
 def _time_recorder(make, channels, meta, rows, block: int | None, path: Path | None = None) -> float:
@@ -158,6 +175,8 @@ def main(argv=None) -> int:
     ap.add_argument("--recorders", action="store_true",
                     help="time the recorders alone on a real run's rows (per row and in blocks)")
     ap.add_argument("--block", type=int, default=100, help="rows per record_block call (--recorders)")
+    ap.add_argument("--sdk", action="store_true",
+                    help="closed loop: also write the same log with foxglove-sdk's MCAP writer (the live extra)")
     args = ap.parse_args(argv)
     if args.recorders:
         r = measure_recorders(args.plant, args.duration, args.block, args.repeats)
@@ -168,10 +187,13 @@ def main(argv=None) -> int:
                   f"record_block({r['block']}) {r[name + '/block']:6.2f}")
         print(f"  log (mcap, blocks) {r['file_bytes'] / 1e6:.2f} MB")
         return 0
-    r = measure(args.plant, args.duration, args.repeats, args.engine)
+    r = measure(args.plant, args.duration, args.repeats, args.engine, sdk=args.sdk)
     print(f"{r['steps']} steps on the {args.plant} plant ({args.engine} engine): {r['without_log_s']:.2f} s without the log, "
           f"{r['with_log_s']:.2f} s with it (+{100 * r['overhead_fraction']:.1f} %, "
           f"{r['us_per_step']:.1f} us per step); log {r['file_bytes'] / 1e6:.2f} MB")
+    if args.sdk:
+        print(f"  foxglove-sdk's MCAP writer: {r['sdk_with_log_s']:.2f} s (+{100 * r['sdk_overhead_fraction']:.1f} %, "
+              f"{r['sdk_us_per_step']:.1f} us per step); log {r['sdk_file_bytes'] / 1e6:.2f} MB")
     return 0
 
 
