@@ -9,7 +9,8 @@ from twin.analysis.bench import TARGETS
 from twin.cli import main as cli_main
 
 KEYS = ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency", "batch_rollout_seconds_per_s",
-        "controller_update_us", "mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps")
+        "controller_update_us", "mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms",
+        "foxglove_realtime_p99_latency_ms", "render_fps")
 
 
 def _figure(x) -> bool:
@@ -28,10 +29,13 @@ def test_bench_quick_writes_every_key(tmp_path, capsys):
     assert all(_figure(v) for v in doc["batch_rollout_seconds_per_s"].values())
     assert set(doc["controller_update_us"]) == {"learning", "pid", "lqr"}
     assert all(_figure(v) for v in doc["controller_update_us"].values())
-    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms",
+                "foxglove_realtime_p99_latency_ms", "render_fps"):
         assert _figure(doc[key]) or (doc[key] is None and doc["unavailable"][key]), key
     # the peer integrates the same closed loop: its trajectory is the project's to round-off
     assert doc["details"]["peer"]["max_abs_state_diff"] < 1e-9
     assert set(doc["targets"]) == set(TARGETS) and doc["machine"]["nproc"] >= 1
+    if doc["foxglove_realtime_p99_latency_ms"] is not None:      # the client got the vehicle's 1-kHz steps
+        assert doc["details"]["mavlink"]["realtime_latency_foxglove"]["foxglove_state_hz"] > 100
     printed = capsys.readouterr().out
     assert "single_run_ratio" in printed and "machine:" in printed

@@ -302,3 +302,37 @@ def test_a_signed_vehicle_refuses_arming_from_foxglove_and_serves_its_steps(tmp_
             for _, _, p in c.messages.get("/log", [])]
     assert any("arm refused: only the signed control link arms" in m for m in logs)
     assert "arm refused" in "".join(lines)
+
+
+def test_fly_live_serves_the_flight_and_tunes_the_controller_between_steps(tmp_path):
+    """``fly --live`` against a lockstep vehicle: the flight's topics (with the link's ``/aero/link``),
+    and the controller's parameters; setting the gain in force ``K_P1`` from Foxglove changes the
+    next steps' ``/aero/controller.k_p1``, and a refused value changes nothing."""
+    from twin.analysis.bench_mavlink import vehicle_process
+    with vehicle_process("lockstep", params="paper") as url:
+        with cli("fly", "--connect", url, "--scenario", "case1", "--duration", "4", "--live", "0", "--exit",
+                 "--no-log", "--out", tmp_path) as (proc, live_url, lines):
+            async def session():
+                async with FoxgloveClient(live_url) as c:
+                    await c.wait_for_channels(["/aero/controller", "/aero/link"])
+                    await c.subscribe(["/aero/controller"])
+                    end = time.monotonic() + 20
+                    while "K_P1" not in await c.get_parameters(["K_P1"]):
+                        assert time.monotonic() < end and proc.poll() is None
+                        await asyncio.sleep(0.1)
+                    await asyncio.sleep(0.5)
+                    answer = await c.set_parameters({"K_P1": 123.0})
+                    set_at = max(ns for _, ns, _ in c.messages["/aero/controller"])
+                    refused = await c.set_parameters({"ALPHA_P1": -1.0})
+                    while proc.poll() is None:
+                        await asyncio.sleep(0.1)
+                    return c, answer, refused, set_at
+            c, answer, refused, set_at = asyncio.run(session())
+        assert proc.returncode == 0, "".join(lines)[-2000:]
+    assert answer["K_P1"] == pytest.approx(123.0, abs=0.1)     # in force (the law learns on from it)
+    assert refused["ALPHA_P1"] != -1.0 and any("refused ALPHA_P1" in s["message"] for s in c.statuses)
+    ctrl = message_class(next(ch for ch in c.channels.values() if ch["topic"] == "/aero/controller"))
+    k = [(ns, ctrl.FromString(p).k_p1) for _, ns, p in c.messages["/aero/controller"]]
+    before = [v for ns, v in k if ns <= set_at]
+    after = [v for ns, v in k if ns > set_at + 50_000_000]
+    assert max(before) < 10 and after and min(after) > 100      # the controller ran on with the new gain
