@@ -77,6 +77,8 @@ class ParamBridge(_listener_base()):
 
     # -- the SDK's ServerListener (its threads) ----------------------------------------------------
     def on_get_parameters(self, client, param_names, request_id=None):
+        if self.params is None:
+            return []          # not bound yet (fly before its link is up)
         names = [n for n in param_names if n in self.table] if param_names else self.table.names()
         values = self._read()
         return [self._parameter(n, values[n]) for n in names]
