@@ -152,7 +152,10 @@ def test_two_clients_one_leaving_mid_run_and_the_server_serving_after_the_run(tm
                 for c in (a, b):
                     await c.wait_for_channels(["/aero/state"])
                     await c.subscribe(["/aero/state"])
-                await asyncio.sleep(1.0)
+                end = time.monotonic() + 30
+                while a.counts.get("/aero/state", 0) < 400:      # mid-run: 0.4 s of its 2.5 s seen
+                    assert time.monotonic() < end and proc.poll() is None, "".join(lines)
+                    await asyncio.sleep(0.05)
                 await a.close()
                 left = a.counts.get("/aero/state", 0)
                 at_leave = b.counts.get("/aero/state", 0)
@@ -161,7 +164,7 @@ def test_two_clients_one_leaving_mid_run_and_the_server_serving_after_the_run(tm
                     await asyncio.sleep(0.1)
                 return left, at_leave, b
         left, at_leave, b = asyncio.run(watch())
-        assert left > 300 and b.counts["/aero/state"] > at_leave + 500
+        assert left > 300 and b.counts["/aero/state"] > at_leave + 500, (left, at_leave, b.counts, "".join(lines))
         steps = np.array([round(ns / 1e6) for _, ns, _ in b.messages["/aero/state"]])
         assert np.all(np.diff(steps) == 1) and steps[-1] == 2499
 
