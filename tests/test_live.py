@@ -324,18 +324,19 @@ def test_fly_live_serves_the_flight_and_tunes_the_controller_between_steps(tmp_p
                         assert time.monotonic() < end and proc.poll() is None
                         await asyncio.sleep(0.1)
                     await asyncio.sleep(0.5)
+                    asked_at = max(ns for _, ns, _ in c.messages["/aero/controller"])
                     answer = await c.set_parameters({"K_P1": 123.0})
                     set_at = max(ns for _, ns, _ in c.messages["/aero/controller"])
                     refused = await c.set_parameters({"ALPHA_P1": -1.0})
                     while proc.poll() is None:
                         await asyncio.sleep(0.1)
-                    return c, answer, refused, set_at
-            c, answer, refused, set_at = asyncio.run(session())
+                    return c, answer, refused, asked_at, set_at
+            c, answer, refused, asked_at, set_at = asyncio.run(session())
         assert proc.returncode == 0, "".join(lines)[-2000:]
     assert answer["K_P1"] == pytest.approx(123.0, abs=0.1)     # in force (the law learns on from it)
     assert refused["ALPHA_P1"] != -1.0 and any("refused ALPHA_P1" in s["message"] for s in c.statuses)
     ctrl = message_class(next(ch for ch in c.channels.values() if ch["topic"] == "/aero/controller"))
     k = [(ns, ctrl.FromString(p).k_p1) for _, ns, p in c.messages["/aero/controller"]]
-    before = [v for ns, v in k if ns <= set_at]
+    before = [v for ns, v in k if ns <= asked_at]
     after = [v for ns, v in k if ns > set_at + 50_000_000]
     assert max(before) < 10 and after and min(after) > 100      # the controller ran on with the new gain
