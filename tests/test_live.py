@@ -340,3 +340,39 @@ def test_fly_live_serves_the_flight_and_tunes_the_controller_between_steps(tmp_p
     before = [v for ns, v in k if ns <= asked_at]
     after = [v for ns, v in k if ns > set_at + 50_000_000]
     assert max(before) < 10 and after and min(after) > 100      # the controller ran on with the new gain
+
+
+def test_a_stalled_client_is_bounded_and_does_not_hold_up_the_run_or_the_others(tmp_path):
+    """``--speed 0`` floods the clients: one stops reading altogether. The server keeps a bounded
+    backlog for it (oldest data dropped; a client whose queue stays full is disconnected), the run
+    ends as it would, and a reading client still gets the newest steps up to the last."""
+    import websockets
+    with cli("run", "--scenario", "case1", "--duration", "20", "--speed", "0", "--live", "0", "--exit",
+             "--no-log", "--out", tmp_path) as (proc, url, lines):
+        async def watch():
+            async with FoxgloveClient(url) as stalled, FoxgloveClient(url) as reader:
+                for c in (stalled, reader):
+                    await c.wait_for_channels(["/aero/state", "/aero/controller"])
+                    await c.subscribe()
+                end = time.monotonic() + 30
+                while stalled.counts.get("/aero/state", 0) == 0:
+                    assert time.monotonic() < end, "".join(lines)
+                    await asyncio.sleep(0.01)
+                stalled._task.cancel()          # stops reading: its socket and the server's queue fill
+                while proc.poll() is None:
+                    await asyncio.sleep(0.1)
+                await asyncio.sleep(0.5)
+                n = 0
+                with contextlib.suppress(asyncio.TimeoutError, websockets.ConnectionClosed):
+                    while True:                 # what the server still had for it
+                        m = await asyncio.wait_for(stalled.ws.recv(), 1.0)
+                        if isinstance(m, bytes):
+                            stalled._binary(m)
+                            n += 1
+                return stalled, reader
+        stalled, reader = asyncio.run(watch())
+    assert proc.returncode == 0
+    total = 20000 * len([ch for ch in reader.channels.values() if ch["topic"] not in ("/aero/scene", "/log")])
+    assert sum(stalled.counts.values()) < total / 2          # bounded: most of the flood never queued for it
+    last = max(round(ns / 1e6) for _, ns, _ in reader.messages["/aero/state"])
+    assert last == 19999                                     # the newest data reached the reading client

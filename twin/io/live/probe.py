@@ -27,6 +27,9 @@ SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 OP_MESSAGE_DATA = 0x01          # server -> client
 OP_SERVICE_RESPONSE = 0x03      # server -> client
 OP_SERVICE_REQUEST = 0x02       # client -> server
+#: Channels are taken as all advertised when none has been for this long, s: foxglove-sdk 0.30 may
+#: refuse ("unknown channel") a subscription sent the instant a channel is advertised.
+SETTLE_S = 0.25
 
 
 class ProtocolError(RuntimeError):
@@ -67,6 +70,7 @@ class FoxgloveClient:
         self._req_ids = itertools.count(1)
         self._pending: dict = {}
         self._advertised = asyncio.Event()
+        self._advertised_at = 0.0
         self._task = None
         self.ws = None
 
@@ -97,14 +101,14 @@ class FoxgloveClient:
         end = time.monotonic() + timeout_s
         while True:
             have = {c["topic"]: c for c in self.channels.values()}
-            if self.channels and all(t in have for t in topics):
+            if self.channels and all(t in have for t in topics) and time.monotonic() - self._advertised_at > SETTLE_S:
                 return have
             left = end - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"channels {sorted(set(topics) - have.keys())} not advertised; have {sorted(have)}")
             self._advertised.clear()
             try:
-                await asyncio.wait_for(self._advertised.wait(), left)
+                await asyncio.wait_for(self._advertised.wait(), min(left, SETTLE_S))
             except asyncio.TimeoutError:
                 pass
 
@@ -169,6 +173,7 @@ class FoxgloveClient:
         elif op == "advertise":
             for ch in m["channels"]:
                 self.channels[ch["id"]] = ch
+            self._advertised_at = time.monotonic()
             self._advertised.set()
         elif op == "unadvertise":
             for cid in m["channelIds"]:
