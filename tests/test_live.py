@@ -132,6 +132,8 @@ def test_run_live_serves_the_logs_topics_and_schemas_every_step_at_real_time(tmp
     scene = message_class(next(ch for ch in c.channels.values() if ch["topic"] == "/aero/scene")).FromString(
         c.messages["/aero/scene"][0][2])
     assert {e.id for e in scene.entities} == {"base", "yoke", "beam"}
+    assert sum(len(e.cubes) + len(e.cylinders) + len(e.triangles) for e in scene.entities) == 24  # aero.xml's geoms
+    assert len([t for e in scene.entities for t in e.triangles]) == 2                # the two rotor shrouds
     # docs/foxglove-layout.json: every topic and field it plots is served, with that field
     layout = (ROOT / "docs" / "foxglove-layout.json").read_text()
     by_topic = {ch["topic"]: ch for ch in c.channels.values()}

@@ -65,8 +65,8 @@ def _compare(args, sc, names, out, live, comparison_figures, error_table) -> Non
                 sc, name, args.plant, params=args.params, controller_params=args.controller_params,
                 duration=args.duration, seed=args.seed, realistic=True if args.realistic_sensors else None,
                 progress=lambda f, i=i, name=name: bar.update(i + f, name), engine=args.engine,
-                recorders=live.recorders(),
-                make_recorders=None if args.no_log else mcap_log(out / f"{name}.mcap", command_line()))
+                make_recorders=live.make_recorders(None if args.no_log else
+                                                   mcap_log(out / f"{name}.mcap", command_line())))
     finally:
         bar.close()
     summaries = {n: r.summary for n, r in results.items()}

@@ -68,6 +68,18 @@ class LiveSession:
             self._recorder.mailbox = mailbox
         return [self._recorder]
 
+    def make_recorders(self, inner=None):
+        """A ``make_recorders`` for :func:`twin.sim.experiment.run_scenario`: ``inner``'s recorders (the
+        MCAP log) and the live recorder, whose 3D scene is drawn from the run's MJCF."""
+        def make(true_params):
+            out = list(inner(true_params)) if inner is not None else []
+            live = self.recorders()
+            if live:
+                from twin.plants.mujoco_plant import model_xml
+                live[0].model_xml = model_xml(true_params)
+            return out + live
+        return make
+
     def linger(self) -> None:
         """After the run: serve until Ctrl-C (the last step and the scene repeated each second), unless ``--exit``."""
         if self.server is None or self.args.exit:

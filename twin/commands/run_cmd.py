@@ -61,8 +61,9 @@ def _run(args, sc, out, live, paper_figures) -> None:
         res = run_scenario(sc, args.controller, args.plant, params=args.params,
                            controller_params=args.controller_params, duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, progress=bar.update,
-                           engine=args.engine, recorders=live.recorders(),
-                           make_recorders=None if args.no_log else mcap_log(out / "run.mcap", command_line()))
+                           engine=args.engine,
+                           make_recorders=live.make_recorders(None if args.no_log else
+                                                              mcap_log(out / "run.mcap", command_line())))
     finally:
         bar.close()
     write_summary(res.summary, out / "summary.json")

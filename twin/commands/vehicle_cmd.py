@@ -160,6 +160,10 @@ def main(args) -> int:
         from twin.io.live.server import parse_address
         fox_address = parse_address(args.foxglove, "--foxglove")
     factory, simulated = plant_factory(args)
+    mjcf = None                 # the simulated plant's MJCF: the 3D scene of its log and live view
+    if simulated:
+        from twin.plants.mujoco_plant import model_xml
+        mjcf = model_xml(paramsets.load(args.params))
     channels = []
     links = []            # the Foxglove server, closed with the MAVLink links
     try:
@@ -173,13 +177,14 @@ def main(args) -> int:
             # lockstep waits for its controller anyway, so it writes its chunks itself (faster, see
             # twin.io.log.writer); realtime must never pause a tick for a write, so a thread does.
             recorder = McapRecorder(mcap_path, extra_meta={"command": "vehicle " + " ".join(sys.argv[2:])},
+                                    model_xml=mjcf,
                                     writes_in_loop=args.mode == "lockstep")
         vehicle = Vehicle(factory, control, channels[1:], mode=args.mode, simulated=simulated,
                           command_timeout_s=args.cmd_timeout, heartbeat_timeout_s=args.hb_timeout, log=log,
                           recorder=recorder)
         if fox_address is not None:
             from twin.io.live.vehicle_link import attach
-            foxglove = attach(vehicle, *fox_address)
+            foxglove = attach(vehicle, *fox_address, model_xml=mjcf)
             links.append(foxglove)
             print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)  # even --quiet: the port
         if args.gcs_rate is not None:

@@ -34,9 +34,10 @@ from twin.io.log.schemas import CHANNELS_KEY, row_topics
 
 #: A realtime loop's steps are published this often, s (steps gathered in between).
 BATCH_S = 0.005
-#: The scene (and, after the run, the last step) is published again this often, s, for clients
-#: that connect later.
+#: After the run, the last step is published again this often, s, for clients that connect later.
 REPEAT_S = 1.0
+#: The scene (a few hundred kB with the MJCF's meshes) is published again this often, s.
+SCENE_REPEAT_S = 5.0
 #: Most steps gathered before publishing, whatever the time.
 MAX_BATCH = 256
 
@@ -53,14 +54,19 @@ class LiveRecorder:
         Requests (parameter changes) to carry out in the loop's thread at every step.
     batch_s : float, optional
         Without pacing, steps are gathered this long before publishing, s.
+    model_xml : str, optional
+        The run's MJCF: the 3D scene is drawn from its geometry (as the log draws it from the model
+        it attaches); may be set until :meth:`begin`.
     """
 
-    def __init__(self, server, *, speed: float = 0.0, mailbox=None, batch_s: float = BATCH_S):
+    def __init__(self, server, *, speed: float = 0.0, mailbox=None, batch_s: float = BATCH_S,
+                 model_xml: str | None = None):
         if not (speed >= 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a finite number >= 0, got {speed}")
         self.server = server
         self.speed = float(speed)
         self.mailbox = mailbox
+        self.model_xml = model_xml
         self._batch_ns = int(batch_s * 1e9)
         self.published_steps = 0
         self._last = None
@@ -91,7 +97,7 @@ class LiveRecorder:
             fixed = [(len(topics) + 1, wellknown.FRAME_TRANSFORMS_PAYLOAD)]
             name, cls = wellknown.SCENE_UPDATE
             self._scene_ch = self._channel(Channel, Schema, "/aero/scene", name, wellknown.schema_data(cls))
-            self._scene = wellknown.scene_for(meta)
+            self._scene = wellknown.scene_for(meta, self.model_xml)
         else:
             self._scene_ch = self._scene = None
         name, cls = wellknown.LOG
@@ -171,10 +177,10 @@ class LiveRecorder:
 
     # -- after the run -----------------------------------------------------------------------------
     def repeat_last(self) -> None:
-        """Publish the scene and the run's last step again (for a client that connects after the run)."""
+        """Publish the run's last step again, and the scene when due (for a client that connects
+        after the run)."""
         if self._last is not None:
             self._publish(self._last, remember=False)
-        self._publish_scene(self._seq)
 
     # -- internals ---------------------------------------------------------------------------------
     def _channel(self, Channel, Schema, topic, schema_name, data, metadata=None):
@@ -205,7 +211,7 @@ class LiveRecorder:
         if self._scene_ch is not None:
             t_ns = int(log_times_ns(np.array([self._last[-1, self._t_col]]))[0]) if self._last is not None else 0
             self._scene_ch.base.log(self._scene, t_ns)
-            self._next_scene = time.perf_counter() + REPEAT_S
+            self._next_scene = time.perf_counter() + SCENE_REPEAT_S
 
     def _publish(self, rows: np.ndarray, remember: bool = True) -> None:
         """Encode ``rows`` with the log's step layout and publish every message of every step."""

@@ -74,14 +74,14 @@ class _ServiceLink:
 class VehicleLink:
     """A vehicle's Foxglove server (see the module docstring); :func:`attach` builds it."""
 
-    def __init__(self, vehicle, host: str, port: int):
+    def __init__(self, vehicle, host: str, port: int, model_xml: str | None = None):
         self.vehicle = vehicle
         self.mailbox = Mailbox()
         self.bridge = ParamBridge(vehicle.params, self.mailbox)
         self.server = LiveServer(host, port, name="aero-twin vehicle", listener=self.bridge,
                                  services=self._services())
         self.bridge.live = self.server
-        self.recorder = LiveRecorder(self.server)
+        self.recorder = LiveRecorder(self.server, model_xml=model_xml)
         vehicle.recorder = TeeRecorder(vehicle.recorder, self.recorder) if vehicle.recorder else self.recorder
         vehicle.between_ticks.append(self._between_ticks)
 
@@ -151,7 +151,7 @@ class VehicleLink:
                 "armed": bool(v.armed), "failsafe": v.failsafe, "step": int(v.step_index)}
 
 
-def attach(vehicle, host: str, port: int) -> VehicleLink:
+def attach(vehicle, host: str, port: int, model_xml: str | None = None) -> VehicleLink:
     """Serve ``vehicle`` in Foxglove on ``host:port``; call before ``vehicle.serve()``, and
-    ``close()`` the result after it."""
-    return VehicleLink(vehicle, host, port)
+    ``close()`` the result after it. ``model_xml``: the MJCF whose geometry the 3D scene draws."""
+    return VehicleLink(vehicle, host, port, model_xml)

@@ -269,11 +269,107 @@ def _prefer(rows: np.ndarray, true_col, meas_col) -> np.ndarray:
     return np.where(np.isfinite(true), true, meas)
 
 
-def scene_for(meta: dict) -> bytes:
-    """The :func:`scene_update` of a run, its rotor arms from the run's parameters (metadata
-    ``params_values``: ``r_p``, ``r_y``, m) where it has them, else :data:`DEFAULT_ARM_M`."""
+def scene_for(meta: dict, model_xml: str | None = None) -> bytes:
+    """The 3D scene of a run (``/aero/scene``, in the log and the live view alike).
+
+    With the run's MJCF (``model_xml``, what the log attaches as ``model.xml``), its visual geometry
+    itself (:func:`scene_from_mjcf`); without it, the drawing of :func:`scene_update` with the rotor
+    arms of the run's parameters (metadata ``params_values``: ``r_p``, ``r_y``, m) where it has them,
+    else :data:`DEFAULT_ARM_M`.
+    """
+    if model_xml is not None:
+        scene = scene_from_mjcf(model_xml)
+        if scene:              # an MJCF with no visual geometry (a stub) falls back to the drawing
+            return scene
     arms = meta.get("params_values") or {}
     return scene_update(float(arms.get("r_p", DEFAULT_ARM_M)), float(arms.get("r_y", DEFAULT_ARM_M)))
+
+
+#: The Foxglove frame each MJCF body is drawn in (a body not listed: its nearest listed ancestor's),
+#: and the scene entity of that frame.
+BODY_FRAMES = {"world": "world", "base": "world", "yoke": "yoke", "beam": "beam"}
+FRAME_ENTITIES = {"world": "base", "yoke": "yoke", "beam": "beam"}
+
+
+def scene_from_mjcf(model_xml: str) -> bytes:
+    """A serialized ``foxglove.SceneUpdate`` of every geom of an MJCF, in the ``/tf`` frames.
+
+    The model is compiled and placed at its reference pose (all joint angles 0, where the ``yoke``
+    and ``beam`` frames of ``/tf`` sit at the bodies of the same names); each geom becomes the
+    Foxglove primitive of its type with its pose in its body's frame (:data:`BODY_FRAMES`) and its
+    material's colour: box -> cube, cylinder -> cylinder, sphere and ellipsoid -> sphere, capsule ->
+    cylinder and two spheres, mesh -> triangle list. Entities are frame-locked with no lifetime, so
+    one message draws the helicopter for the whole run, as :func:`scene_update` does. An MJCF
+    without geoms gives an empty message (``b""``).
+    """
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(model_xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    msg = SceneUpdate()
+    entities: dict = {}
+
+    def frame_of(body: int) -> tuple[str, int]:
+        while True:
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or ""
+            if name in BODY_FRAMES or body == 0:
+                frame = BODY_FRAMES.get(name, "world")
+                return frame, body if frame != "world" else 0
+            body = int(m.body_parentid[body])
+
+    def place(prim, pos, rot):
+        prim.pose.position.x, prim.pose.position.y, prim.pose.position.z = (float(v) for v in pos)
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, rot.reshape(9))
+        o = prim.pose.orientation
+        o.w, o.x, o.y, o.z = (float(v) for v in q)
+
+    def colour(prim, rgba):
+        prim.color.r, prim.color.g, prim.color.b, prim.color.a = (float(v) for v in rgba)
+
+    for g in range(m.ngeom):
+        frame, fb = frame_of(int(m.geom_bodyid[g]))
+        ent = entities.get(frame)
+        if ent is None:
+            ent = entities[frame] = msg.entities.add(frame_id=frame, id=FRAME_ENTITIES[frame], frame_locked=True)
+        r_f, p_f = d.xmat[fb].reshape(3, 3), d.xpos[fb]
+        pos = r_f.T @ (d.geom_xpos[g] - p_f)
+        rot = r_f.T @ d.geom_xmat[g].reshape(3, 3)
+        mat = int(m.geom_matid[g])
+        rgba = m.mat_rgba[mat] if mat >= 0 else m.geom_rgba[g]
+        size = m.geom_size[g]
+        kind = int(m.geom_type[g])
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            prim = ent.cubes.add()
+            prim.size.x, prim.size.y, prim.size.z = (2 * float(v) for v in size)
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER or kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            prim = ent.cylinders.add()
+            prim.size.x = prim.size.y = 2 * float(size[0])
+            prim.size.z = 2 * float(size[1])
+            prim.bottom_scale = prim.top_scale = 1.0
+            if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                for end in (-1.0, 1.0):
+                    cap = ent.spheres.add()
+                    place(cap, pos + rot[:, 2] * end * size[1], rot)
+                    cap.size.x = cap.size.y = cap.size.z = 2 * float(size[0])
+                    colour(cap, rgba)
+        elif kind in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+            prim = ent.spheres.add()
+            full = size if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID else (size[0],) * 3
+            prim.size.x, prim.size.y, prim.size.z = (2 * float(v) for v in full)
+        elif kind == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = int(m.geom_dataid[g])
+            verts = m.mesh_vert[m.mesh_vertadr[mesh]: m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+            faces = m.mesh_face[m.mesh_faceadr[mesh]: m.mesh_faceadr[mesh] + m.mesh_facenum[mesh]]
+            prim = ent.triangles.add()
+            for x, y, z in verts[faces.reshape(-1)].tolist():
+                prim.points.add(x=x, y=y, z=z)
+        else:
+            continue          # planes, height fields: not part of the AERO
+        place(prim, pos, rot)
+        colour(prim, rgba)
+    return msg.SerializeToString()
 
 
 def log_message(log_ns: int, level: str, text: str) -> bytes:

@@ -169,7 +169,7 @@ class McapRecorder:
             self._mcap.add_attachment("model.xml", "application/xml", self._model_xml.encode())
         self._mcap.flush()
         if self._scene_id is not None:
-            self._scene = wellknown.scene_for(run_meta)
+            self._scene = wellknown.scene_for(run_meta, self._model_xml)
         self._epoch_ns = time.time_ns() - time.perf_counter_ns()
         self._begin_wall = time.perf_counter()
         # A compiled run holds no GIL during a block, so there the writer thread encodes and compresses
