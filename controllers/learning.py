@@ -37,10 +37,8 @@ The acceleration error ``e2_dot`` (the paper does not say how it is obtained):
     first-order low-pass, ``y[k] = y[k-1] + beta (raw[k] - y[k-1])``,
     ``beta = 1 - exp(-2 pi f_c dt)``, default ``f_c = 10 Hz`` (time constant 16 ms). Why 10 Hz:
     ``c`` only drives integrators whose rates are of order 1/s, so the lag of ``e2_dot`` costs
-    nothing measurable (Case I and Case III on the analytic plant with ideal sensors give the same
-    RMS error, within 0.3 %, at 10 and 50 Hz), while the differentiation noise that reaches ``c``
-    grows with ``f_c``: with the realistic sensors the noise-driven drift of ``k2`` is four times
-    smaller at 10 Hz than at 50 Hz. 10 Hz is still 30 times the desired error dynamics of Cases I
+    nothing measurable, while the differentiation noise that reaches ``c`` grows with ``f_c``
+    (docs/controllers.md §2 has the measured comparison of 10 and 50 Hz). 10 Hz is still 30 times the desired error dynamics of Cases I
     and II (double pole at 2 rad/s) and above Case III's fastest desired pole (34.5 rad/s, 5.5 Hz).
     On the first sample there is no previous rate, so ``e2_dot = 0`` there. This is what a real
     stand can do: it measures angles (and rates from them), not accelerations.
@@ -75,6 +73,7 @@ from twin.core.equations import inertia_bias
 from twin.core.lanes import FLOATS, lane_of
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.tomlfiles import check_flag, check_number, number, pair, table, text
 
 ACCEL_SOURCES = ("filtered-difference", "true")
 AXES = ("pitch", "yaw")
@@ -224,60 +223,32 @@ class LearningConfig:
         UserError
             For an unknown key, a wrong type or a bad value, naming ``where.field``.
         """
-        _require_table(doc, where)
-        _refuse_unknown(doc, ("accel_source", "accel_filter_hz", "filter_errors", "pitch", "yaw", "bounds"), where)
+        table(doc, where, ("accel_source", "accel_filter_hz", "filter_errors", "pitch", "yaw", "bounds"), dotted=True)
         default = cls()
         kw = {}
         for ax in AXES:
-            sub = doc.get(ax, {})
-            _require_table(sub, f"{where}.{ax}")
-            _refuse_unknown(sub, _AXIS_FIELDS, f"{where}.{ax}")
+            sub = table(doc.get(ax, {}), f"{where}.{ax}", _AXIS_FIELDS, dotted=True)
             base = default.axis(ax)
-            kw[ax] = AxisLearning(**{k: _number(sub, k, f"{where}.{ax}", getattr(base, k)) for k in _AXIS_FIELDS})
-        source = doc.get("accel_source", default.accel_source)
-        if not isinstance(source, str):
-            raise UserError(f"{where}.accel_source must be a string, one of {', '.join(ACCEL_SOURCES)}.")
-        kw["accel_source"] = source
-        kw["accel_filter_hz"] = _number(doc, "accel_filter_hz", where, default.accel_filter_hz)
+            kw[ax] = AxisLearning(**{k: number(sub, k, f"{where}.{ax}", getattr(base, k), finite=False, dotted=True)
+                                     for k in _AXIS_FIELDS})
+        kw["accel_source"] = text(doc, "accel_source", where, default.accel_source, choices=ACCEL_SOURCES, dotted=True)
+        kw["accel_filter_hz"] = number(doc, "accel_filter_hz", where, default.accel_filter_hz, finite=False,
+                                       dotted=True)
         kw["filter_errors"] = doc.get("filter_errors", default.filter_errors)
         if "bounds" in doc:
-            b = doc["bounds"]
             bw = f"{where}.bounds"
-            _require_table(b, bw)
-            _refuse_unknown(b, ("k1", "k2", "d_max"), bw)
+            b = table(doc["bounds"], bw, ("k1", "k2", "d_max"), dotted=True)
             dflt = LearningBounds()
             kw["bounds"] = LearningBounds(k1=_pair(b, "k1", bw, dflt.k1), k2=_pair(b, "k2", bw, dflt.k2),
-                                          d_max=_number(b, "d_max", bw, dflt.d_max))
+                                          d_max=number(b, "d_max", bw, dflt.d_max, finite=False, dotted=True))
         else:
             kw["bounds"] = None
         _validate(SimpleNamespace(**kw), where)  # the caller's prefix in messages, before the dataclass's own check
         return cls(**kw)
 
 
-def _require_table(doc, where: str) -> None:
-    if not isinstance(doc, dict):
-        raise UserError(f"{where} must be a table, got {type(doc).__name__}.")
-
-
-def _refuse_unknown(doc: dict, known, where: str) -> None:
-    for k in doc:
-        if k not in known:
-            raise UserError(f"{where}.{k} is not a known field (known: {', '.join(known)}).")
-
-
-def _number(doc: dict, key: str, where: str, default: float) -> float:
-    v = doc.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise UserError(f"{where}.{key} must be a number, got {type(v).__name__} {v!r}.")
-    return float(v)
-
-
 def _pair(doc: dict, key: str, where: str, default) -> tuple[float, float]:
-    v = doc.get(key, list(default))
-    if (not isinstance(v, (list, tuple)) or len(v) != 2
-            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
-        raise UserError(f"{where}.{key} must be a pair of numbers [min, max], got {v!r}.")
-    return float(v[0]), float(v[1])
+    return pair(doc, key, where, tuple(default), "a pair of numbers [min, max]", finite=False, dotted=True)
 
 
 def _validate(cfg, where: str) -> None:
@@ -287,9 +258,7 @@ def _validate(cfg, where: str) -> None:
         if not isinstance(a, AxisLearning):
             raise UserError(f"{where}.{ax} must be an AxisLearning, got {type(a).__name__}.")
         for k in _AXIS_FIELDS:
-            v = getattr(a, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise UserError(f"{where}.{ax}.{k} must be a finite number, got {v!r}.")
+            check_number(getattr(a, k), f"{where}.{ax}.{k}", "a finite number")
         for k in ("k1_0", "k2_0", "k1_des", "k2_des"):
             if getattr(a, k) <= 0:
                 raise UserError(f"{where}.{ax}.{k} must be positive (the paper takes k_i > 0), got {getattr(a, k)}.")
@@ -298,11 +267,8 @@ def _validate(cfg, where: str) -> None:
                 raise UserError(f"{where}.{ax}.{k} must not be negative (a learning rate), got {getattr(a, k)}.")
     if cfg.accel_source not in ACCEL_SOURCES:
         raise UserError(f"{where}.accel_source must be one of {', '.join(ACCEL_SOURCES)}, got {cfg.accel_source!r}.")
-    fc = cfg.accel_filter_hz
-    if isinstance(fc, bool) or not isinstance(fc, (int, float)) or not (math.isfinite(fc) and fc > 0):
-        raise UserError(f"{where}.accel_filter_hz must be a positive finite number of Hz, got {fc!r}.")
-    if not isinstance(cfg.filter_errors, bool):
-        raise UserError(f"{where}.filter_errors must be true or false, got {cfg.filter_errors!r}.")
+    check_number(cfg.accel_filter_hz, f"{where}.accel_filter_hz", "a positive finite number of Hz", positive=True)
+    check_flag(cfg.filter_errors, f"{where}.filter_errors")
     if cfg.filter_errors and cfg.accel_source != "filtered-difference":
         raise UserError(f"{where}.filter_errors applies to accel_source 'filtered-difference' only, "
                         f"not {cfg.accel_source!r}.")
@@ -360,6 +326,22 @@ class LawConstants:
     k1_box: tuple | None = None
     k2_box: tuple | None = None
     d_max: np.ndarray | None = None
+
+    def per_axis(self) -> tuple:
+        """``(k1_des, k2_des, alpha, boxes)`` per axis as floats: ``k1_des[i]``, ``alpha[i] = (alpha_1,
+        alpha_2, alpha_d)``, ``boxes[i] = ((k1 lo, hi), (k2 lo, hi), d_max)`` or None; computed once."""
+        cached = self.__dict__.get("_per_axis")
+        if cached is None:
+            fl = lambda a: np.asarray(a, dtype=float).tolist()  # noqa: E731
+            a1, a2, ad = fl(self.alpha_1), fl(self.alpha_2), fl(self.alpha_d)
+            if self.d_max is None:
+                boxes = (None, None)
+            else:
+                (lo1, hi1), (lo2, hi2), dm = map(fl, self.k1_box), map(fl, self.k2_box), fl(self.d_max)
+                boxes = tuple(((lo1[i], hi1[i]), (lo2[i], hi2[i]), dm[i]) for i in (0, 1))
+            cached = (fl(self.k1_des), fl(self.k2_des), ((a1[0], a2[0], ad[0]), (a1[1], a2[1], ad[1])), boxes)
+            object.__setattr__(self, "_per_axis", cached)   # frozen: a cache of derived values only
+        return cached
 
     @classmethod
     def from_config(cls, cfg: LearningConfig, dt: float) -> "LawConstants":
@@ -504,6 +486,29 @@ class StepResult:
     e2dot: np.ndarray
 
 
+def _axis_step(law: LawConstants, i: int, x1, x2, r, r_dot, r_ddot, acc, prev, f, g, k1, k2, d_hat,
+               k1_des, k2_des, alpha_1, alpha_2, alpha_d, box, clip, zero):
+    """One axis of :func:`learning_step` (floats or arrays): ``(u, c, e2, e2dot, e1f, e2f, k1, k2, d_hat)``."""
+    e1, e2 = tracking_errors(r, r_dot, x1, x2)                                   # Eqs. (8)-(9)
+    if acc is not None:
+        e2dot = r_ddot - acc
+    elif prev is not None:
+        e2dot = filtered_difference(e2, prev[0], prev[1], law.dt, law.beta)
+    else:
+        e2dot = zero
+    ce1, ce2, e1f, e2f = e1, e2, None, None
+    if law.filter_errors:
+        if prev is not None:   # the cost on low-passed errors, centred where the difference is
+            e1f, e2f = low_pass(e1, prev[2], law.beta), low_pass(e2, prev[3], law.beta)
+            ce1, ce2 = 0.5 * (e1f + prev[2]), 0.5 * (e2f + prev[3])
+        else:
+            e1f, e2f = e1, e2
+    c = cost(e2dot, ce1, ce2, k1_des, k2_des)                                    # Eq. (13)
+    u = control_input(f, g, e1, e2, r_ddot, k1, k2, d_hat)                       # Eq. (10)
+    k1n, k2n, dhn = euler_step(k1, k2, d_hat, c, ce1, ce2, alpha_1, alpha_2, alpha_d, law.dt, box, clip)  # (15)-(16)
+    return u, c, e2, e2dot, e1f, e2f, k1n, k2n, dhn
+
+
 def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_inv: np.ndarray,
                   angles, rates, r, r_dot, r_ddot, accel=None) -> StepResult:
     """One control sample of the learning law; advances ``state`` in place.
@@ -534,52 +539,25 @@ def learning_step(state: LearningState, law: LawConstants, belief: ParamSet, K_i
     x1, x2 = sp(angles), sp(rates)
     r, r_dot, r_ddot = sp(r), sp(r_dot), sp(r_ddot)
     acc = sp(accel) if law.true_accel else None
-    primed, dt, beta = state.primed, law.dt, law.beta
+    primed = state.primed
     if primed:
         e2_prev, e2dot_prev, e1f_prev, e2f_prev = sp(state.e2_prev), sp(state.e2dot), sp(state.e1f), sp(state.e2f)
     k1, k2, d_hat = sp(state.k1), sp(state.k2), sp(state.d_hat)
-    k1_des, k2_des = sp(law.k1_des), sp(law.k2_des)
-    alpha = sp(law.alpha_1), sp(law.alpha_2), sp(law.alpha_d)
-    if law.d_max is None:
-        boxes = (None, None)
-    else:
-        (lo1, hi1), (lo2, hi2), dm = (sp(a) for a in law.k1_box), (sp(a) for a in law.k2_box), sp(law.d_max)
-        boxes = tuple(((lo1[i], hi1[i]), (lo2[i], hi2[i]), dm[i]) for i in (0, 1))
+    k1_des, k2_des, alpha, boxes = law.per_axis()
     a1, b1, a2, b2 = inertia_bias(belief, x1[0], x2[0], x2[1], lane)             # Eq. (7), the belief's
     f, g = (a2 / a1, b2 / b1), (1.0 / a1, 1.0 / b1)
-    out = {k: [None, None] for k in ("u", "c", "e2", "e2dot", "e1f", "e2f", "k1", "k2", "d_hat")}
+    zero = 0.0 if lane is FLOATS else np.zeros_like(x1[0])
+    axes = []
     for i in (0, 1):                                                             # pitch, yaw
-        e1, e2 = tracking_errors(r[i], r_dot[i], x1[i], x2[i])                   # Eqs. (8)-(9)
-        if law.true_accel:
-            e2dot = r_ddot[i] - acc[i]
-        elif primed:
-            e2dot = filtered_difference(e2, e2_prev[i], e2dot_prev[i], dt, beta)
-        else:
-            e2dot = 0.0 if lane is FLOATS else np.zeros_like(e1)
-        ce1, ce2 = e1, e2
-        if law.filter_errors:
-            if primed:   # the cost on low-passed errors, centred where the difference is
-                e1f, e2f = low_pass(e1, e1f_prev[i], beta), low_pass(e2, e2f_prev[i], beta)
-                ce1, ce2 = 0.5 * (e1f + e1f_prev[i]), 0.5 * (e2f + e2f_prev[i])
-            else:
-                e1f, e2f = e1, e2
-            out["e1f"][i], out["e2f"][i] = e1f, e2f
-        c = cost(e2dot, ce1, ce2, k1_des[i], k2_des[i])                          # Eq. (13)
-        out["u"][i] = control_input(f[i], g[i], e1, e2, r_ddot[i], k1[i], k2[i], d_hat[i])   # Eq. (10)
-        out["k1"][i], out["k2"][i], out["d_hat"][i] = euler_step(               # Eqs. (15)-(16)
-            k1[i], k2[i], d_hat[i], c, ce1, ce2, alpha[0][i], alpha[1][i], alpha[2][i], dt, boxes[i], lane.clip)
-        out["c"][i], out["e2"][i], out["e2dot"][i] = c, e2, e2dot
+        prev = (e2_prev[i], e2dot_prev[i], e1f_prev[i], e2f_prev[i]) if primed else None
+        axes.append(_axis_step(law, i, x1[i], x2[i], r[i], r_dot[i], r_ddot[i], acc[i] if acc else None, prev,
+                               f[i], g[i], k1[i], k2[i], d_hat[i], k1_des[i], k2_des[i], *alpha[i], boxes[i],
+                               lane.clip, zero))
+    (up, cp, e2p, e2dp, n1p, n2p, nk1p, nk2p, ndhp), (uy, cy, e2y, e2dy, n1y, n2y, nk1y, nk2y, ndhy) = axes
     (m00, m01), (m10, m11) = K_inv.tolist()
-    up, uy = out["u"]
     vp, vy = m00 * up + m01 * uy, m10 * up + m11 * uy                            # Eq. (3) inverted
     if law.filter_errors:
-        state.e1f, state.e2f = lane.join(*out["e1f"]), lane.join(*out["e2f"])
-    cp, cy = out["c"]
-    e2dp, e2dy = out["e2dot"]
-    e2p, e2y = out["e2"]
-    nk1p, nk1y = out["k1"]
-    nk2p, nk2y = out["k2"]
-    ndhp, ndhy = out["d_hat"]
+        state.e1f, state.e2f = lane.join(n1p, n1y), lane.join(n2p, n2y)
     res = StepResult(lane.join(vp, vy), lane.join(up, uy), state.k1, state.k2, state.d_hat,
                      lane.join(cp, cy), lane.join(e2dp, e2dy))
     state.k1, state.k2, state.d_hat = lane.join(nk1p, nk1y), lane.join(nk2p, nk2y), lane.join(ndhp, ndhy)

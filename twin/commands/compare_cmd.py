@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
+from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, clear_stale,
                                   command_line)
-from twin.sim.experiment import run_scenario
+from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
 from twin.present.progress import Progress
@@ -38,7 +38,6 @@ def main(args) -> int:
     from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
     from twin.present.report import error_table
     from twin.core.errors import UserError
-    check_duration(args.duration)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in names if c not in CONTROLLER_CHOICES]
     if bad or not names:
@@ -46,6 +45,7 @@ def main(args) -> int:
                         f"choose from {', '.join(CONTROLLER_CHOICES)}.")
     from twin.commands.live_options import LiveSession
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
     live = LiveSession(args, f"aero-twin compare {sc.name}", quiet=args.quiet)
     try:
@@ -71,8 +71,11 @@ def _compare(args, sc, names, out, live, comparison_figures, error_table) -> Non
         bar.close()
     summaries = {n: r.summary for n, r in results.items()}
     write_summary(summaries, out / "summary.json")
-    comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
+    figs = comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
     table = error_table({sc.name: summaries})
     (out / "table.md").write_text(table + "\n")
     print(table)
     print(f"wrote figures, table.md and summary.json in {out}", flush=True)
+    written = [out / "summary.json", out / "table.md", *figs.values()] \
+        + ([] if args.no_log else [out / f"{n}.mcap" for n in names])
+    clear_stale(out, written, ("summary.json", "table.md") + tuple(f"{c}.mcap" for c in CONTROLLER_CHOICES))

@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from twin.sim import scenarios
 from twin.commands.common import PLANT_KINDS, add_engine_option
 from twin.core.errors import UserError
-from twin.sim.experiment import CONTROLLERS, margins_dict, run_scenario
+from twin.sim.experiment import CONTROLLERS, check_run, margins_dict, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
 from twin.present.progress import Progress
@@ -54,10 +54,10 @@ def _one(case: str, controller: str, plant: str, duration, log_dir, engine: str 
 def main(args) -> int:
     from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
     from twin.present.report import write_report
-    if args.duration is not None and not args.duration > 0:
-        raise UserError(f"--duration must be a positive number of seconds, got {args.duration}.")
     if args.jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}.")
+    for c in CASES:
+        check_run(scenarios.load(c), duration=args.duration)
     out = out_dir(args.out)
     start = time.monotonic()
     jobs = [(c, k) for c in CASES for k in CONTROLLERS]
@@ -96,4 +96,11 @@ def main(args) -> int:
             write_video(recordings[c]["learning"], out / c / "learning.mp4", args.quiet)
     report = write_report(out, summaries, recordings, figures, margins, time.monotonic() - start, texts)
     print(f"wrote {report} ({time.monotonic() - start:.1f} s)")
+    from twin.commands.common import clear_stale
+    for c in CASES:
+        d = out / c
+        written = [d / "summary.json", *figures[c].values()] + ([] if args.no_log else
+                                                                [d / f"{k}.mcap" for k in CONTROLLERS]) \
+            + ([d / "learning.mp4"] if args.video else [])
+        clear_stale(d, written, ("summary.json", "learning.mp4") + tuple(f"{k}.mcap" for k in CONTROLLERS))
     return 0

@@ -13,19 +13,19 @@ the plant reads and writes in place, and one ``Batch.step`` per control period (
 with rotor lag) advances all of them in C, on ``threads`` threads. The controller runs between two
 calls as one vectorized numpy evaluation on ``(n, 2)`` arrays. Each rollout equals a loop over one
 ``MjData`` bit for bit (MuJoCo's guarantee, and ``tests/test_batch.py`` checks it against the single
-runs). The engine before it, one ``mujoco.rollout`` call per control step (state in, state out),
-costs as much with one model shared by all rollouts and 1.5 times as much at n = 1000 rollouts of
-distinct parameter sets (docs/performance.md §2).
+runs). It replaced one ``mujoco.rollout`` call per control step (state in, state out), which costs
+as much with one model shared by all rollouts and more with distinct parameter sets
+(docs/performance.md §2 has the figures and how they were taken).
 
 Each rollout's parameter set compiles its own :func:`twin.plants.mujoco_plant.dynamics_model` (models/aero.xml
 with the visual elements removed, as :class:`twin.plants.mujoco_plant.MujocoPlant` steps it: geoms, meshes,
-materials and sensors carry no dynamics there, and without them a step costs a quarter less with
-the same trajectory bit for bit). The batch runs on the first model with every model field in which
+materials and sensors carry no dynamics there, and without them a step is cheaper, with the same
+trajectory bit for bit: docs/performance.md §2). The batch runs on the first model with every model field in which
 the rollouts' models differ *expanded* to their values (``Batch.expand``: masses, inertias, gears,
 damping and what the compiler derives from them; 7 small arrays when Jp and Kpp vary), which steps
 as fast as one shared model; ``per_rollout = 'models'`` gives the batch the compiled models themselves
 (``Batch.set_models``), the same bits but 10 kB of model per rollout to walk through at every call,
-which at n = 1000 no longer fits the cache (1.5 times slower). A difference that expansion cannot
+which at n = 1000 no longer fits the cache (slower: docs/performance.md §2). A difference that expansion cannot
 carry (a field MuJoCo keeps as shared asset data, or ``MjModel.stat`` of a model with constraints,
 whose solver it scales) falls back to ``set_models``.
 
@@ -33,10 +33,14 @@ As in :class:`twin.plants.mujoco_plant.MujocoPlant`:
 
 * an ``acceleration`` disturbance ``d`` becomes the torque ``M(q) d`` with the analytic mass
   matrix (:func:`twin.core.equations.inertia`), not MuJoCo's ``mj_mulM`` (which needs a forward pass per
-  rollout per step); the two matrices agree to 8e-16 relative (off-diagonal below 1e-18);
+  rollout per step); the two matrices agree to round-off (docs/performance.md §2);
 * the true acceleration (``Measurement.accel``) is computed only when the controller asks for it
   (the learning law with ``accel_source = 'true'``), by ``Batch.forward`` (``mj_forward`` in each
   rollout, under the inputs of the step just made).
+
+Parameter sets of rotor fidelity (the stand model, docs/stand-model.md) are refused with one sentence: the
+batch runs the paper-equivalent model only (the stand twin needs the air forces set between physics steps,
+which ``mujoco.batch`` does not call back for); sweeps run such sets as single runs.
 
 Sensors: the realism of a batch is shared by its rollouts (one noise seed, so every rollout sees the
 noise sequence its single run would see). A rollout whose voltages or state stop being finite, whose
@@ -148,6 +152,12 @@ class _BatchPlant:
                  disturbance: Disturbance | None = None, realism: Realism | None = None, threads: int = 1):
         if len(param_sets) < 1:
             raise ValueError("a batch needs at least one parameter set")
+        stand = [p.name for p in param_sets if p.fidelity == "rotor"]
+        if stand:
+            raise UserError(
+                f"the batch engine runs the paper-fidelity model only, and parameter set '{stand[0]}' is of rotor "
+                f"fidelity (the stand model); run it as single runs (aero-twin run, or sweep --engine compiled)."
+            )
         physics_dt, n_substeps = check_periods(control_period, physics_dt)
         self.param_sets = list(param_sets)
         self.n = len(self.param_sets)

@@ -6,6 +6,7 @@ MAVLink ``fly`` command assembles the same loop with a remote plant.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, replace
 
@@ -13,7 +14,8 @@ from controllers.registry import NAMES, make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
-from twin.sim.loop import run_loop
+from twin.core.errors import UserError
+from twin.sim.loop import run_loop, step_count
 from twin.plants.registry import make_plant
 from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
@@ -33,7 +35,7 @@ class RunResult:
 
 def controller_for(sc: Scenario, name: str, belief, control_period: float):
     """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
-    controller = make_controller(name, belief, control_period, learning=sc.learning)
+    controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")
@@ -69,18 +71,24 @@ def realism_meta(realism: Realism) -> dict:
             "noise_std_rad": realism.noise_std_rad, "seed": realism.seed, "rotor_tau_s": realism.rotor_tau_s}
 
 
-def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief) -> dict:
-    """Metadata every recording of a run carries (JSON-ready)."""
+def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief, params_name: str | None = None) -> dict:
+    """Metadata every recording of a run carries (JSON-ready).
+
+    ``true_params`` is None when no parameter set describes the plant (the real stand); ``params_name``
+    is then what the record names instead.
+    """
     meta = summary_meta(sc)
     meta.update({
         "controller": controller.name,
         "plant": plant_kind,
-        "params": true_params.name,
-        "params_values": true_params.values(),
+        "params": true_params.name if true_params is not None else params_name,
+        "params_values": None if true_params is None else (
+            true_params.values() if true_params.fidelity == "ideal" else true_params.flat_values()),
+        "params_fidelity": None if true_params is None else true_params.fidelity,
         "controller_params": belief.name,
         "controller_params_values": belief.values(),
         "controller_config": controller.config_dict(),
-        "v_max": true_params.v_max,
+        "v_max": true_params.v_max if true_params is not None else None,
         "aero_twin_version": __version__,
     })
     if controller.name == "learning":
@@ -88,6 +96,70 @@ def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief) -> 
             warnings.simplefilter("ignore")
             meta["stability_margin"] = margins_dict(sc)
     return meta
+
+
+#: The longest run a command accepts, s (a guard against a typo like 1e9, not a physical limit).
+MAX_DURATION_S = 1e6
+
+
+def check_duration(duration: float | None, sc: Scenario, where: str = "--duration") -> None:
+    """Refuse a run length that is not a positive number of seconds of at least one control period.
+
+    Raises
+    ------
+    UserError
+        Naming ``where`` and, for a run shorter than a step, the scenario's control period.
+    """
+    if duration is None:
+        return
+    if not (math.isfinite(duration) and 0 < duration < MAX_DURATION_S):
+        raise UserError(f"{where} must be a positive number of seconds below {MAX_DURATION_S:g}, got {duration:g}.")
+    if step_count(duration, sc.control_period) < 1:
+        raise UserError(f"{where} {duration:g} s is shorter than one control period of scenario '{sc.name}' "
+                        f"({sc.control_period:g} s at {sc.control_rate_hz:g} Hz); give at least "
+                        f"{sc.control_period:g} s.")
+
+
+def _load_set(given: str | None, option: str, sc: Scenario, field: str):
+    """The parameter set ``given`` on the command line, else the scenario's ``field``; a refusal names which."""
+    try:
+        return paramsets.load(given or getattr(sc, field))
+    except UserError as exc:
+        where = option if given else f"scenario '{sc.name}', field '{field}'"
+        raise UserError(f"{where}: {str(exc)[0].lower()}{str(exc)[1:]}") from None
+
+
+@dataclass
+class CheckedRun:
+    """What :func:`check_run` resolved: the true and believed parameter sets."""
+
+    true_params: object
+    belief: object
+
+
+def check_run(sc: Scenario, *, params: str | None = None, controller_params: str | None = None,
+              duration: float | None = None, controllers=(), plant_kind: str | None = None) -> CheckedRun:
+    """Everything a run of ``sc`` checks before it starts, in one place (``run``, ``compare``,
+    ``reproduce``, ``fly``, ``sweep`` and ``scenario check`` call it).
+
+    Loads the true and believed parameter sets, checks the duration, builds each controller of
+    ``controllers`` as the scenario configures it (its excitation included) and, given ``plant_kind``,
+    the plant with the scenario's disturbance and sensors.
+
+    Raises
+    ------
+    UserError
+        The first thing that a run would refuse, in one sentence naming it.
+    """
+    true_params = _load_set(params, "--params", sc, "params")
+    belief = _load_set(controller_params, "--controller-params", sc, "controller_params")
+    check_duration(duration, sc)
+    for name in controllers:
+        controller_for(sc, name, belief, sc.control_period)
+    if plant_kind is not None:
+        make_plant(plant_kind, true_params, control_period=sc.control_period, disturbance=sc.disturbance,
+                   realism=sc.realism).close()
+    return CheckedRun(true_params, belief)
 
 
 def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco", *,
@@ -119,8 +191,8 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
     engine : {'auto', 'compiled', 'python'}
         Who runs the steps (:func:`twin.sim.loop.run_loop`).
     """
-    true_params = paramsets.load(params or sc.params)
-    belief = paramsets.load(controller_params or sc.controller_params)
+    checked = check_run(sc, params=params, controller_params=controller_params, duration=duration)
+    true_params, belief = checked.true_params, checked.belief
     realism = effective_realism(sc, realistic, seed)
     plant = make_plant(plant_kind, true_params, control_period=sc.control_period,
                        disturbance=sc.disturbance, realism=realism)

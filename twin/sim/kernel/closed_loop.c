@@ -13,6 +13,8 @@
  *   LQR           controllers.lqr.lqr_volts
  *   plant step    twin.plants.base.SimulatedPlant.step, advance_held, twin.plants.sensors (clamp, lag, sensors)
  *   MuJoCo        twin.plants.mujoco_plant.MujocoPlant._advance/_state/_accel, twin.plants.base.disturbance_torque
+ *   stand twin    twin.plants.mujoco_plant.MujocoPlant._advance_rotors/_set_air (rotor fidelity),
+ *                 twin.plants.rotor_model.midstep_speed/air_controls, twin.core.rotor_equations.air_scalar
  *   analytic      twin.core.equations.rk4_lanes, inertia_bias; twin.plants.analytic.AnalyticPlant
  * Compile without fused multiply-add contraction or fast-math (twin/sim/kernel/build.py does): both
  * would change the last bits. Derived constants (m l_cm^2, inv(K), filter coefficients, gains)
@@ -27,7 +29,7 @@
 
 #include <mujoco/mujoco.h>
 
-#define AERO_KERNEL_ABI 2
+#define AERO_KERNEL_ABI 4
 
 /* The row layout: ROW_<CHANNEL> and ROW_BASE come from twin/sim/rows.py, passed by twin/sim/kernel/build.py
  * as -D flags (rows.c_defines()); there is no second copy of the layout here. */
@@ -83,6 +85,13 @@ typedef struct {
   /* a known excitation (twin.sim.excitation): `exc` rows added to the controller's voltages, or the
    * voltages themselves (CTRL_OPEN_LOOP); recorded as the internals exc_p, exc_y at exc_col */
   int32_t excited, exc_col;
+  /* the stand twin (a rotor-fidelity set on the MuJoCo plant, twin.plants.rotor_model): per rotor
+   * (main, tail) its hinge's dof, the ctrl indices of its motor, thrust and drag actuators, and
+   * (kf_fwd, kf_rev, kd_fwd, kd_rev, spin); the body inertia a1 and h_cm for M(q) d */
+  int32_t rotor;
+  int32_t r_dof[2], r_motor[2], r_thrust[2], r_drag[2];
+  double air[10];
+  double stand_a1, stand_h;
 } Config;
 
 /* What changes from step to step. Mirrored by twin.sim.kernel.loop._State. */
@@ -103,6 +112,9 @@ typedef struct {
   double bad[4];              /* the non-finite voltages or state */
   int32_t warnings;           /* bit i: MuJoCo warning i counted */
   double fail_time;
+  /* the stand twin: rotor speeds at the previous physics step (has_prev false right after a reset) */
+  double wprev[2];
+  int32_t has_prev;
 } State;
 
 static double clamp(double v, double lo, double hi) {
@@ -295,6 +307,24 @@ static void measure(const Config* c, State* s, const double* noise) {
   s->angles[0] = a[0]; s->angles[1] = a[1];
 }
 
+/* The stand twin's air controls for the next physics step (MujocoPlant._set_air): thrust and drag
+ * from the rotor speed extrapolated to mid-step. */
+static void set_air(const Config* c, State* s, mjData* d) {
+  double now[2] = {d->qvel[c->r_dof[0]], d->qvel[c->r_dof[1]]};
+  for (int i = 0; i < 2; i++) {
+    const double* a = c->air + 5 * i;  /* kf_fwd, kf_rev, kd_fwd, kd_rev, spin */
+    double w = s->has_prev ? 1.5 * now[i] - 0.5 * s->wprev[i] : now[i];
+    double w2 = w * fabs(w);
+    double thrust, drag;
+    if (w >= 0.0) { thrust = a[0] * w2; drag = a[2] * w2; }
+    else { thrust = a[1] * w2; drag = a[3] * w2; }
+    d->ctrl[c->r_thrust[i]] = thrust;
+    d->ctrl[c->r_drag[i]] = -a[4] * drag;
+  }
+  s->wprev[0] = now[0]; s->wprev[1] = now[1];
+  s->has_prev = 1;
+}
+
 /* One control period of twin.plants.base.SimulatedPlant.step; returns OK or an ERR_* code. */
 static int plant_step(const Config* c, State* s, const double* v_cmd, const double* noise) {
   if (!(isfinite(v_cmd[0]) && isfinite(v_cmd[1]))) {
@@ -311,8 +341,14 @@ static int plant_step(const Config* c, State* s, const double* v_cmd, const doub
       const Model* p = &c->plant_model;
       double th = (c->plant == PLANT_MUJOCO) ? ((const mjData*)c->mj_data)->qpos[c->iq[0]] : s->x[0];
       double co = cos(th);
-      tau[0] = (p->Jp + p->ml2) * c->dist[0];
-      tau[1] = (p->Jy + p->ml2 * co * co) * c->dist[1];
+      if (c->rotor) {  /* the stand's body: centre of mass h below the axis */
+        double rho = p->l_cm * co + c->stand_h * sin(th);
+        tau[0] = c->stand_a1 * c->dist[0];
+        tau[1] = (p->Jy + p->m * rho * rho) * c->dist[1];
+      } else {
+        tau[0] = (p->Jp + p->ml2) * c->dist[0];
+        tau[1] = (p->Jy + p->ml2 * co * co) * c->dist[1];
+      }
     }
   }
   double applied[2] = {v[0], v[1]};
@@ -327,10 +363,18 @@ static int plant_step(const Config* c, State* s, const double* v_cmd, const doub
     if (c->plant == PLANT_MUJOCO) {
       const mjModel* m = (const mjModel*)c->mj_model;
       mjData* d = (mjData*)c->mj_data;
-      d->ctrl[0] = applied[0]; d->ctrl[1] = applied[1];
+      if (c->rotor) {
+        d->ctrl[c->r_motor[0]] = applied[0]; d->ctrl[c->r_motor[1]] = applied[1];
+      } else {
+        d->ctrl[0] = applied[0]; d->ctrl[1] = applied[1];
+      }
       d->qfrc_applied[c->iv[0]] = tau[0];
       d->qfrc_applied[c->iv[1]] = tau[1];
-      for (int i = 0; i < per_call; i++) mj_step(m, d);
+      if (c->rotor) {
+        for (int i = 0; i < per_call; i++) { mj_step(m, d); set_air(c, s, d); }
+      } else {
+        for (int i = 0; i < per_call; i++) mj_step(m, d);
+      }
       int w = mujoco_warned(d);
       if (w) { s->warnings = w; s->fail_time = d->time; return ERR_MUJOCO_WARNING; }
     } else {
@@ -375,7 +419,8 @@ int aero_sizeof_state(void) { return (int)sizeof(State); }
 int aero_row_base(void) { return ROW_BASE; }
 
 /* Run `nsteps` control periods from sample s->k, writing one row of `ncols` doubles per period
- * (twin.sim.rows.BASE_CHANNELS, then the controller's internals). `noise` holds two angle-noise
+ * (twin.sim.rows.BASE_CHANNELS, then the controller's internals, then the stand twin's rotor speeds,
+ * twin.sim.loop.ROTOR_CHANNELS). `noise` holds two angle-noise
  * values per period when c->noise is set, `exc` two excitation voltages per period when
  * c->excited is set (twin.sim.excitation.ExcitedController / OpenLoopController: the signal at t). Returns the number of rows written; *status is OK, or
  * the ERR_* code of the period that failed (its row is not written, as in the Python loop). */
@@ -394,6 +439,11 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     memcpy(x, s->x, sizeof x);
     memcpy(ang, s->angles, sizeof ang);
     memcpy(rat, s->rates, sizeof rat);
+    double w0[2] = {0.0, 0.0};  /* the stand twin's rotor speeds at this sample (twin.sim.loop.ROTOR_CHANNELS) */
+    if (c->rotor) {
+      const mjData* d = (const mjData*)c->mj_data;
+      w0[0] = d->qvel[c->r_dof[0]]; w0[1] = d->qvel[c->r_dof[1]];
+    }
     if (c->controller == CTRL_LEARNING) learning_update(c, s, r0, r1, r2, v, internals);
     else if (c->controller == CTRL_PID) pid_update(c, s, r0, v, internals);
     else if (c->controller == CTRL_LQR) lqr_update(c, s, r0, r1, v);
@@ -417,6 +467,7 @@ int64_t aero_run(const Config* c, State* s, int64_t nsteps, double* rows, int32_
     row[ROW_V_CMD_P] = v[0]; row[ROW_V_CMD_Y] = v[1];
     row[ROW_V_P] = s->volts[0]; row[ROW_V_Y] = s->volts[1];
     row[ROW_DIST_P] = s->tau[0]; row[ROW_DIST_Y] = s->tau[1];
+    if (c->rotor) { row[ncols - 2] = w0[0]; row[ncols - 1] = w0[1]; }
   }
   return nsteps;
 }

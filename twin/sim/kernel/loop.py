@@ -1,17 +1,19 @@
 """The compiled closed loop behind :func:`twin.sim.loop.run_loop`: which runs it can take, and running them.
 
 :func:`twin.sim.loop.run_loop` is the project's one closed loop; on a simulated plant with a shipped
-controller and a scenario reference, nearly all of its time was Python around a 6-us MuJoCo step
-(docs/performance.md). This module lets the same loop run its steps in C (``closed_loop.c``), in
-blocks, while everything else stays where it was: the plant and controller objects are built,
+controller and a scenario reference, nearly all of its time was Python around MuJoCo's step
+(docs/performance.md §1 has the figures). This module lets the same loop run its steps in C
+(``closed_loop.c``), in blocks, while everything else stays where it was: the plant and controller objects are built,
 reset and left in their final state by their own Python code, the recorders receive the same rows
 (a block at a time, :meth:`twin.core.recording.Recorder.record_block` where they have it), the progress
 callback and Ctrl-C work between blocks, and the summary is computed from the same recording.
 
 The compiled loop takes a run when every part is one it reproduces exactly (:func:`why_not`):
 
-* plant: :class:`twin.plants.mujoco_plant.MujocoPlant` or :class:`twin.plants.analytic.AnalyticPlant` (any
-  disturbance, rotor lag, encoder counts, differentiated rates, noise: the noise is drawn from the
+* plant: :class:`twin.plants.mujoco_plant.MujocoPlant` (the paper-equivalent twin, or the stand twin of a
+  rotor-fidelity set, whose air forces the C loop sets before every physics step as the plant does) or
+  :class:`twin.plants.analytic.AnalyticPlant` of an ideal set (the analytic stand model runs in Python);
+  any disturbance, rotor lag, encoder counts, differentiated rates, noise (the noise is drawn from the
   plant's own generator, two values per step, as :class:`twin.plants.sensors.SensorModel` draws it);
 * controller: :class:`controllers.learning.LearningController`,
   :class:`controllers.pid.PidController`, :class:`controllers.lqr.LqrController`, alone or with a
@@ -69,6 +71,8 @@ class _Config(ctypes.Structure):
         ("pid_v_max", ctypes.c_double), ("pid_dt", ctypes.c_double),
         ("K_lqr", ctypes.c_double * 8), ("reference_rate", ctypes.c_int32),
         ("excited", ctypes.c_int32), ("exc_col", ctypes.c_int32),
+        ("rotor", ctypes.c_int32), ("r_dof", _i2), ("r_motor", _i2), ("r_thrust", _i2), ("r_drag", _i2),
+        ("air", ctypes.c_double * 10), ("stand_a1", ctypes.c_double), ("stand_h", ctypes.c_double),
     ]
 
 
@@ -82,6 +86,7 @@ class _State(ctypes.Structure):
         ("u", _d2), ("c", _d2), ("primed", ctypes.c_int32),
         ("integ", _d2), ("integ_used", _d2),
         ("bad", ctypes.c_double * 4), ("warnings", ctypes.c_int32), ("fail_time", ctypes.c_double),
+        ("wprev", _d2), ("has_prev", ctypes.c_int32),
     ]
 
 
@@ -130,8 +135,13 @@ def why_not(plant, controller, reference) -> str | None:
                 f"(or one of them with a known excitation)")
     if type(reference) is not Reference or type(reference.pitch) is not AxisSignal or type(reference.yaw) is not AxisSignal:
         return f"the reference is {type(reference).__name__}, not a scenario's per-axis signal"
-    if code == _PLANT_MUJOCO and plant.model.nu != 2:
+    rotor = getattr(plant.params, "fidelity", "ideal") == "rotor"
+    if code == _PLANT_ANALYTIC and rotor:
+        return "the analytic stand model (a rotor-fidelity set) runs in Python only"
+    if code == _PLANT_MUJOCO and not rotor and plant.model.nu != 2:
         return f"the MuJoCo model has {plant.model.nu} actuators, not the AERO's two rotors"
+    if code == _PLANT_MUJOCO and rotor and plant.model.nu != 6:
+        return f"the stand twin's model has {plant.model.nu} actuators, not two motors with thrust and drag each"
     return None
 
 
@@ -191,6 +201,13 @@ class CompiledLoop:
             c.mj_model, c.mj_data = plant.model._address, plant.data._address
             c.iq = _i2(*(int(i) for i in plant.axes.qpos))
             c.iv = _i2(*(int(i) for i in plant.axes.dof))
+            if plant.rotors is not None:
+                from twin.plants.rotor_model import air_coefficients
+                r, p = plant.rotors, plant.params
+                c.rotor = 1
+                c.r_dof, c.r_motor, c.r_thrust, c.r_drag = (_i2(*x) for x in (r.dof, r.motor, r.thrust, r.drag))
+                c.air = (ctypes.c_double * 10)(*[float(v) for coef in air_coefficients(p) for v in coef])
+                c.stand_a1, c.stand_h = p.Jp + p.m * (p.l_cm ** 2 + p.h_cm ** 2), p.h_cm
         c.n_substeps = plant.n_substeps
         c.report_accel = int(bool(plant.report_accel))
         c.control_period, c.physics_dt, c.v_max = plant.control_period, plant.physics_dt, plant.v_max
@@ -244,6 +261,10 @@ class CompiledLoop:
             s.accel = _pair(m.accel)
         s.volts, s.tau, s.lag_v = _pair(ps["volts"]), _pair(ps["tau"]), _pair(ps["lag_v"])
         s.prev_angles, s.rate_f = _pair(ps["prev_angles"]), _pair(ps["rate"])
+        if self._cfg.rotor:
+            s.has_prev = int(ps["wprev"] is not None)
+            if ps["wprev"] is not None:
+                s.wprev = _pair(ps["wprev"])
         cs = self._law.export_state() if self._cfg.controller != _CTRL_OPEN_LOOP else {}
         if self._cfg.controller == _CTRL_LEARNING:
             for f in _LEARNING_STATE:
@@ -300,9 +321,12 @@ class CompiledLoop:
         none was): the controllers' report of their last sample (``internals()``) is rebuilt from it.
         """
         s, arr = self._state, np.array
-        self.plant.import_state({"step_index": int(s.k), "x": arr(s.x[:]), "volts": arr(s.volts[:]),
-                                 "tau": arr(s.tau[:]), "lag_v": arr(s.lag_v[:]),
-                                 "prev_angles": arr(s.prev_angles[:]), "rate": arr(s.rate_f[:])})
+        plant_state = {"step_index": int(s.k), "x": arr(s.x[:]), "volts": arr(s.volts[:]),
+                       "tau": arr(s.tau[:]), "lag_v": arr(s.lag_v[:]),
+                       "prev_angles": arr(s.prev_angles[:]), "rate": arr(s.rate_f[:])}
+        if self._cfg.rotor:
+            plant_state["wprev"] = tuple(s.wprev[:]) if s.has_prev else None
+        self.plant.import_state(plant_state)
         state: dict = {}
         if self._cfg.controller == _CTRL_LEARNING:
             state = {f: arr(getattr(s, f)[:]) for f in _LEARNING_STATE}
