@@ -24,7 +24,7 @@ def register(sub) -> None:
     p.add_argument("--only", action="append", default=None, metavar="SECTION",
                    help="measure only this part, repeatable: single, peer, batch, controllers, mavlink, render "
                         "(default: all; --only mavlink: the lockstep factor with its floor and breakdown, and "
-                        "the realtime latency, best of 3, in about a minute)")
+                        "the realtime latency, also with a Foxglove client connected, best of 3, in a minute or two)")
     p.add_argument("--json", default="out/bench.json", metavar="FILE", help="JSON output (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
