@@ -12,7 +12,10 @@
 :func:`realtime_latency`
     A realtime vehicle at the control rate: command latency (measurement sent -> the command
     answering it received, at the vehicle) and tick lateness, p50 / p99 (target: p99 under 2 ms at
-    1 kHz on loopback).
+    1 kHz on loopback). With ``foxglove=True`` the vehicle also serves Foxglove
+    (``--foxglove``) and a Foxglove client in a third process (:mod:`twin.io.live.probe`)
+    subscribes to every channel for the whole flight: the same figures with the live view at the
+    full 1 kHz (issue 17: p99 still under 2 ms), and the rate the client received.
 
 Each starts ``aero-twin vehicle`` (or the echo) as a subprocess on a free loopback port and stops it
 afterwards. ``python -m twin.analysis.bench_mavlink --help`` runs them from the command line (the same figures
@@ -399,9 +402,47 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     return out
 
 
+def _tcp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@contextlib.contextmanager
+def foxglove_client(port: int, seconds: float):
+    """A Foxglove client (:mod:`twin.io.live.probe`) in its own process, subscribed to every channel of
+    ``ws://127.0.0.1:port`` for ``seconds``; yields a dict that holds its report once it has left."""
+    report: dict = {}
+    cmd = [sys.executable, "-m", "twin.io.live.probe", f"ws://127.0.0.1:{port}", "--seconds", repr(seconds)]
+    end = time.monotonic() + 10.0
+    while True:      # the vehicle process needs a moment to listen
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            break
+        except OSError:
+            if time.monotonic() > end:
+                raise UserError(f"the benchmark's vehicle did not serve Foxglove on port {port}")
+            time.sleep(0.1)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)    # connected and subscribed before the flight starts
+    try:
+        yield report
+    finally:
+        out, err = proc.communicate(timeout=seconds + 30)
+        if proc.returncode != 0:
+            raise UserError(f"the benchmark's Foxglove client failed: {err.strip().splitlines()[-1:]}")
+        report.update(json.loads(out))
+
+
 def realtime_latency(seconds: float = 10.0, *, scenario: str = "case1", controller: str = "learning",
-                     rate_hz: float = 1000.0) -> dict:
+                     rate_hz: float = 1000.0, foxglove: bool = False) -> dict:
     """A realtime MuJoCo twin at ``rate_hz`` flown for ``seconds``: latency and jitter, in ms.
+
+    ``foxglove``: with the vehicle serving Foxglove and a client subscribed to everything (the
+    result then also has ``foxglove_state_hz``, the rate of ``/aero/state`` the client received, and
+    ``foxglove_messages``, per topic).
 
     Returns
     -------
@@ -411,15 +452,26 @@ def realtime_latency(seconds: float = 10.0, *, scenario: str = "case1", controll
         schedule), ``held_measurements`` (lost on the way), ``failsafes``, ``steps``.
     """
     sc = scenarios.load(scenario).replace(control_rate_hz=float(rate_hz))
+    fox_port = _tcp_port() if foxglove else None
+    client: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         stats_path = Path(tmp) / "vehicle.json"
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with vehicle_process("realtime", params=sc.params, rate_hz=rate_hz, stats_path=stats_path) as url:
-                fly = fly_scenario(sc, controller, url, duration=seconds)
+            with vehicle_process("realtime", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
+                                 extra=["--foxglove", str(fox_port)] if foxglove else ()) as url:
+                if foxglove:
+                    with foxglove_client(fox_port, seconds + 2.0) as client:
+                        fly = fly_scenario(sc, controller, url, duration=seconds)
+                else:
+                    fly = fly_scenario(sc, controller, url, duration=seconds)
         doc = json.loads(stats_path.read_text())
     lat, late = doc.get("latency") or {}, doc.get("lateness") or {}
-    return {
+    extra = {}
+    if foxglove:
+        extra = {"foxglove_state_hz": client.get("rate_hz", {}).get("/aero/state"),
+                 "foxglove_messages": client.get("messages", {}), "foxglove_client_seconds": client.get("seconds")}
+    return {**extra,
         "scenario": sc.name, "controller": controller, "rate_hz": rate_hz, "steps": fly.summary["steps"],
         "latency_p50_ms": lat.get("p50_ms"), "latency_p99_ms": lat.get("p99_ms"), "latency_max_ms": lat.get("max_ms"),
         "lateness_p50_ms": late.get("p50_ms"), "lateness_p99_ms": late.get("p99_ms"),
@@ -454,6 +506,11 @@ def summary_lines(doc: dict) -> list[str]:
         lines.append(f"realtime: command latency p50 {rt['latency_p50_ms']:.3f} ms, p99 {rt['latency_p99_ms']:.3f} ms "
                      f"(target 2), tick lateness p99 {rt['lateness_p99_ms']:.3f} ms, "
                      f"{rt['held_measurements']} held, {len(rt['failsafes'])} failsafe(s)")
+    fx = doc.get("realtime_with_foxglove")
+    if fx:
+        lines.append(f"realtime with a Foxglove client: command latency p50 {fx['latency_p50_ms']:.3f} ms, p99 "
+                     f"{fx['latency_p99_ms']:.3f} ms (target 2); the client got /aero/state at "
+                     f"{fx['foxglove_state_hz'] or 0:.0f} Hz")
     return lines
 
 
@@ -465,8 +522,9 @@ def main(argv=None) -> int:
                     "JSON on stdout. 'aero-twin bench --only mavlink' runs the same, best of 3.")
     parser.add_argument("seconds", nargs="?", type=float, default=10.0,
                         help="plant seconds of each run (default: %(default)s)")
-    parser.add_argument("--only", choices=("lockstep", "realtime", "floor"), default=None,
-                        help="one figure only (floor: the raw round trip alone)")
+    parser.add_argument("--only", choices=("lockstep", "realtime", "floor", "foxglove"), default=None,
+                        help="one figure only (floor: the raw round trip alone; foxglove: the realtime latency with "
+                             "a Foxglove client)")
     args = parser.parse_args(argv)
     out = {}
     if args.only in (None, "lockstep"):
@@ -475,6 +533,8 @@ def main(argv=None) -> int:
         out["floor"] = udp_floor()
     if args.only in (None, "realtime"):
         out["realtime"] = realtime_latency(args.seconds)
+    if args.only in (None, "foxglove"):
+        out["realtime_with_foxglove"] = realtime_latency(args.seconds, foxglove=True)
     for line in summary_lines(out):
         print(line, file=sys.stderr)
     print(json.dumps(out, indent=2))

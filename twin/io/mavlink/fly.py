@@ -121,13 +121,16 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
                  connect_timeout_s: float = 5.0, accept_vehicle_params: bool = False,
-                 trace_phases: bool = False) -> FlyResult:
+                 trace_phases: bool = False, on_plant=None) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
 
     The vehicle says what it is (:func:`twin.io.mavlink.settings.read_identity`): the record names the
     plant's parameter set the vehicle reports (or "the real stand"), never the scenario's unchecked.
     A simulated vehicle whose set differs from the scenario's is refused unless
     ``accept_vehicle_params``; then the run goes ahead and its record names the vehicle's set.
+
+    ``on_plant(plant)``, if given, is called with the :class:`RemotePlant` once the link is up
+    (``fly --live`` serves the controller's parameter table, ``plant.server``, in Foxglove).
 
     Raises
     ------
@@ -150,6 +153,8 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     try:
         plant = RemotePlant(channel, tunables=controller_table(controller), log=log,
                             connect_timeout_s=connect_timeout_s, trace_phases=trace_phases)
+        if on_plant is not None:
+            on_plant(plant)
         if not math.isclose(plant.control_period, sc.control_period, rel_tol=1e-6):
             raise UserError(f"the vehicle runs at {1 / plant.control_period:g} Hz but scenario '{sc.name}' at "
                             f"{sc.control_rate_hz:g} Hz; start the vehicle with --rate {sc.control_rate_hz:g}.")
