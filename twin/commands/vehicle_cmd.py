@@ -82,6 +82,10 @@ def register(sub) -> None:
                    help="lockstep: time-stamp every step's phases (command received, decoded, plant stepped, "
                         "measurement framed and sent) and write them under 'phases' in --stats-json (the "
                         "benchmark's breakdown, docs/performance.md)")
+    p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                   help="also serve Foxglove's WebSocket protocol on HOST:PORT (HOST 127.0.0.1 unless given): the "
+                        "log's topics live, the parameters above as Foxglove parameters, arm/disarm/reset as "
+                        "services (docs/live.md)")
     p.add_argument("--quiet", action="store_true", help="print only errors")
     p.set_defaults(func=main)
 
@@ -161,8 +165,17 @@ def main(args) -> int:
             print(f"vehicle: {text}", file=sys.stderr, flush=True)
 
     mcap_path = log_path(args)            # checked before any link opens or the stand is touched
+    fox_address = None
+    if args.foxglove is not None:
+        from twin.io.live.server import parse_address
+        fox_address = parse_address(args.foxglove, "--foxglove")
     factory, simulated = plant_factory(args)
+    mjcf = None                 # the simulated plant's MJCF: the 3D scene of its log and live view
+    if simulated:
+        from twin.plants.mujoco_plant import model_xml
+        mjcf = model_xml(paramsets.load(args.params))
     channels = []
+    links = []            # the Foxglove server, closed with the MAVLink links
     try:
         control = open_channel(args.listen, "control", *P.VEHICLE_ID, key=key, link_id=1)
         channels.append(control)
@@ -174,10 +187,16 @@ def main(args) -> int:
             # lockstep waits for its controller anyway, so it writes its chunks itself (faster, see
             # twin.io.log.writer); realtime must never pause a tick for a write, so a thread does.
             recorder = McapRecorder(mcap_path, extra_meta={"command": "vehicle " + " ".join(sys.argv[2:])},
+                                    model_xml=mjcf,
                                     writes_in_loop=args.mode == "lockstep")
         vehicle = Vehicle(factory, control, channels[1:], mode=args.mode, simulated=simulated,
                           command_timeout_s=args.cmd_timeout, heartbeat_timeout_s=args.hb_timeout, log=log,
                           recorder=recorder, trace_phases=args.trace_phases)
+        if fox_address is not None:
+            from twin.io.live.vehicle_link import attach
+            foxglove = attach(vehicle, *fox_address, model_xml=mjcf)
+            links.append(foxglove)
+            print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)  # even --quiet: the port
         if args.gcs_rate is not None:
             ok, why = vehicle.table.set("GCS_RATE", args.gcs_rate)
             if not ok:
@@ -195,7 +214,7 @@ def main(args) -> int:
         finally:
             signal.signal(signal.SIGTERM, previous)
     finally:
-        for ch in channels:
+        for ch in channels + links:
             ch.close()
     if args.stats_json:
         write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate)
