@@ -115,6 +115,9 @@ class RemotePlant:
         self._expect_armed = False
         self._k = 0
         self._last: tuple[Measurement, int, float] | None = None   # (m, stamp, arrival)
+        #: The newest measurement received, armed or not, and its arrival time (s, ``clock``): what
+        #: a caller watching a disarmed stand come to rest reads (:mod:`twin.envs.stand`).
+        self.newest: tuple[Measurement, float] | None = None
         self._max_stamp = -1
         self._min_stamp = 0
         self._param_count = None
@@ -169,6 +172,8 @@ class RemotePlant:
             return
         step, m, flags = P.read_measurement(msg, self.control_period if math.isfinite(self.control_period) else 0.0)
         self._meas[step] = (m, flags, stamp, self.clock())
+        if stamp >= self._max_stamp:
+            self.newest = (m, self._meas[step][3])
         if len(self._meas) > 64:
             for k in sorted(self._meas)[:-32]:
                 del self._meas[k]

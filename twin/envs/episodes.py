@@ -1,0 +1,33 @@
+"""What changes from one episode to the next, drawn from the environment's own random generator.
+
+The single and the vector environment draw an episode with this one function, in the same order
+(the parameters first, then the reference), so sub-environment ``i`` of a vector environment seeded
+with ``s`` draws what a single environment seeded with ``s + i`` draws.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twin.envs.options import EnvConfig
+from twin.envs.references import draw_reference
+from twin.params import ParamSet
+from twin.reference import Reference
+
+
+def draw_episode(cfg: EnvConfig, rng: np.random.Generator) -> tuple[ParamSet, Reference]:
+    """The true parameters and the reference of one episode.
+
+    Parameters vary with ``cfg.vary`` exactly as ``aero-twin sweep --vary`` varies them
+    (:func:`twin.sweep.draw_values`, :func:`twin.sweep.draw_sets`), from a seed drawn from ``rng``.
+    """
+    p = cfg.params
+    if cfg.vary:
+        from twin.sweep import draw_sets, draw_values
+        values = draw_values(cfg.params, list(cfg.vary), 1, int(rng.integers(2**63 - 1)))
+        p = draw_sets(cfg.params, list(cfg.vary), values, cfg.plant)[0]
+    if cfg.reference_kind == "scenario":
+        ref = cfg.fixed_reference
+    else:
+        ref = draw_reference(cfg.reference_kind, rng, cfg.reference_range, cfg.omega_range)
+    return p, ref
