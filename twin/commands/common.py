@@ -11,6 +11,8 @@ from twin.core.errors import UserError
 from twin.plants.registry import KINDS as PLANT_KINDS
 
 CONTROLLER_CHOICES = ("learning", "pid", "lqr")
+#: What --controller takes: the three laws or a learned policy (--policy names it).
+WITH_POLICY = CONTROLLER_CHOICES + ("policy",)
 
 
 def add_scenario(p: argparse.ArgumentParser, default: str | None = "case1") -> None:
@@ -82,3 +84,23 @@ def write_video(recording, path, quiet: bool = False):
     finally:
         for bar in bars:
             bar.close()
+
+
+def add_policy_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", default=None, metavar="MODULE:FUNCTION",
+                   help="with --controller policy: a callable obs -> action in [-1, 1]^2, e.g. mymod:act (a module "
+                        "importable from here) or path/to/file.py:act; the observation is the Gymnasium "
+                        "environment's (docs/gym.md)")
+    p.add_argument("--policy-rate", type=float, default=None, metavar="HZ",
+                   help="how often the policy is evaluated, its action held in between (default: the callable's "
+                        "control_rate_hz attribute, else every control period)")
+
+
+def check_policy(controllers, args) -> None:
+    """--policy goes with the policy controller, and the policy controller with --policy."""
+    wants = "policy" in controllers
+    if wants and not args.policy:
+        raise UserError("--controller policy needs --policy MODULE:FUNCTION (e.g. --policy mymod:act).")
+    if args.policy and not wants:
+        raise UserError(f"--policy {args.policy} is for --controller policy (the controller is "
+                        f"{', '.join(controllers)}).")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
-                                  command_line)
+from twin.commands.common import (CONTROLLER_CHOICES, WITH_POLICY, add_plant, add_policy_options, add_run_options,
+                                  add_scenario, check_duration, check_policy, command_line)
 from twin.sim.experiment import mcap_log, out_dir, run_scenario
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
@@ -25,7 +25,9 @@ def register(sub) -> None:
     add_plant(p)
     add_run_options(p)
     p.add_argument("--controllers", default=",".join(CONTROLLER_CHOICES), metavar="LIST",
-                   help="comma-separated controllers to compare (default: %(default)s)")
+                   help="comma-separated controllers to compare, 'policy' among them with --policy "
+                        "(default: %(default)s)")
+    add_policy_options(p)
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default: %(default)s)")
     p.set_defaults(func=main)
 
@@ -36,10 +38,11 @@ def main(args) -> int:
     from twin.core.errors import UserError
     check_duration(args.duration)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    bad = [c for c in names if c not in CONTROLLER_CHOICES]
+    bad = [c for c in names if c not in WITH_POLICY]
     if bad or not names:
         raise UserError(f"--controllers: unknown controller(s) {', '.join(bad) or '(none given)'}; "
-                        f"choose from {', '.join(CONTROLLER_CHOICES)}.")
+                        f"choose from {', '.join(WITH_POLICY)}.")
+    check_policy(names, args)
     sc = scenarios.load(args.scenario)
     out = out_dir(args.out)
     bar = Progress(len(names), f"compare {sc.name} on {args.plant}", enabled=not args.quiet)
@@ -50,6 +53,7 @@ def main(args) -> int:
                 sc, name, args.plant, params=args.params, controller_params=args.controller_params,
                 duration=args.duration, seed=args.seed, realistic=True if args.realistic_sensors else None,
                 progress=lambda f, i=i, name=name: bar.update(i + f, name), engine=args.engine,
+                policy=args.policy, policy_rate_hz=args.policy_rate,
                 make_recorders=None if args.no_log else mcap_log(out / f"{name}.mcap", command_line()))
     finally:
         bar.close()

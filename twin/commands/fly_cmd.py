@@ -7,7 +7,7 @@ import signal
 import sys
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, check_duration
+from twin.commands.common import WITH_POLICY, add_policy_options, add_scenario, check_duration, check_policy
 from twin.sim.experiment import out_dir
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
@@ -35,8 +35,10 @@ def register(sub) -> None:
     p.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL",
                    help="the vehicle's control link (default: %(default)s)")
     add_scenario(p)
-    p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
-                   help="the paper's simple learning controller, or the PID / LQR baselines (default: %(default)s)")
+    p.add_argument("--controller", default="learning", choices=WITH_POLICY,
+                   help="the paper's simple learning controller, the PID / LQR baselines, or a learned policy "
+                        "(--policy) (default: %(default)s)")
+    add_policy_options(p)
     p.add_argument("--controller-params", default=None, metavar="NAME|FILE",
                    help="the parameters the controller believes (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
@@ -64,6 +66,7 @@ def _recorders(args, out):
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_duration(args.duration)
+    check_policy([args.controller], args)
     sc = scenarios.load(args.scenario)
     key = load_key(args.signing_key) if args.signing_key else None
     out = out_dir(args.out)
@@ -79,7 +82,8 @@ def main(args) -> int:
         res = fly_scenario(sc, args.controller, args.connect, controller_params=args.controller_params,
                            duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, key=key,
-                           recorders=_recorders(args, out), progress=bar.update, log=log)
+                           recorders=_recorders(args, out), progress=bar.update, log=log,
+                           policy=args.policy, policy_rate_hz=args.policy_rate)
     except VehicleStopped as exc:
         res = getattr(exc, "result", None)
         if res is None:

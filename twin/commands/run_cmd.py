@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, check_duration,
-                                  add_video_option, command_line, write_video)
+from twin.commands.common import (WITH_POLICY, add_plant, add_policy_options, add_run_options, add_scenario,
+                                  add_video_option, check_duration, check_policy, command_line, write_video)
 from twin.sim.experiment import mcap_log, out_dir, run_scenario
 from twin.present.progress import Progress
 from twin.core.summary import write_summary
@@ -24,11 +24,14 @@ def register(sub) -> None:
         epilog="Examples:\n"
                "  aero-twin run --scenario case1 --out out/case1\n"
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
-               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine",
+               "  aero-twin run --scenario mine.toml --params quanser --controller-params estimated --out out/mine\n"
+               "  aero-twin run --scenario case1 --controller policy --policy mymod:act --out out/policy",
     )
     add_scenario(p)
-    p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
-                   help="the paper's simple learning controller, or the PID / LQR baselines (default: %(default)s)")
+    p.add_argument("--controller", default="learning", choices=WITH_POLICY,
+                   help="the paper's simple learning controller, the PID / LQR baselines, or a learned policy "
+                        "(--policy) (default: %(default)s)")
+    add_policy_options(p)
     add_plant(p)
     add_run_options(p)
     add_video_option(p, "the run")
@@ -39,6 +42,7 @@ def register(sub) -> None:
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_duration(args.duration)
+    check_policy([args.controller], args)
     sc = scenarios.load(args.scenario)
     out = out_dir(args.out)
     bar = Progress(1.0, f"{sc.name} {args.controller} on {args.plant}", enabled=not args.quiet)
@@ -46,7 +50,8 @@ def main(args) -> int:
         res = run_scenario(sc, args.controller, args.plant, params=args.params,
                            controller_params=args.controller_params, duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, progress=bar.update,
-                           engine=args.engine, make_recorders=None if args.no_log else mcap_log(out / "run.mcap", command_line()))
+                           engine=args.engine, policy=args.policy, policy_rate_hz=args.policy_rate,
+                           make_recorders=None if args.no_log else mcap_log(out / "run.mcap", command_line()))
     finally:
         bar.close()
     write_summary(res.summary, out / "summary.json")

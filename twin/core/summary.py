@@ -74,6 +74,9 @@ def summarize(rec: Recording, wall_time_s: float | None = None) -> dict:
         out["final_disturbance_estimate"] = {"pitch": _f(ctrl["dhat_p"][-1]), "yaw": _f(ctrl["dhat_y"][-1])}
     if "stability_margin" in meta:
         out["stability_margin"] = meta["stability_margin"]
+    config = meta.get("controller_config") or {}
+    if "policy" in config:        # a learned policy (controllers.policy): which one, at what rate
+        out["policy"] = {k: config.get(k) for k in ("policy", "policy_rate_hz", "observe_true_state")}
     return out
 
 

@@ -59,7 +59,7 @@ class AeroEnv(gym.Env):
     Parameters
     ----------
     render_mode : {None, 'rgb_array'}
-        ``rgb_array``: :meth:`render` returns the offscreen render (:class:`twin.render.SceneRenderer`,
+        ``rgb_array``: :meth:`render` returns the offscreen render (:class:`twin.present.render.SceneRenderer`,
         the tracking camera, a ghost at the reference).
     **options
         The environment's options.
@@ -69,7 +69,7 @@ class AeroEnv(gym.Env):
 
     def __init__(self, render_mode: str | None = None, **options):
         if render_mode not in (None, "rgb_array"):
-            from twin.errors import UserError
+            from twin.core.errors import UserError
             raise UserError(f"AeroTwin-v0 option 'render_mode': must be None or 'rgb_array', got {render_mode!r}.")
         self.render_mode = render_mode
         self.cfg = cfg = make_config(**options)
@@ -96,7 +96,7 @@ class AeroEnv(gym.Env):
         """A simulated plant with the episode's parameters (the last one again if they did not change)."""
         if self.plant is not None and self._plant_params == p:
             return self.plant
-        from twin.plants import make_plant
+        from twin.plants.registry import make_plant
         if self.plant is not None:
             self.plant.close()
         cfg = self.cfg
@@ -157,7 +157,7 @@ class AeroEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._renderer is None:
-            from twin.render import SceneRenderer
+            from twin.present.render import SceneRenderer
             self._renderer = SceneRenderer(self.episode_params, size=self.cfg.render_size, ghost=True)
         m = self._m
         theta, psi = (m.angles if m is not None else np.zeros(2)).tolist()

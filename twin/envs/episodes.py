@@ -11,19 +11,19 @@ import numpy as np
 
 from twin.envs.options import EnvConfig
 from twin.envs.references import draw_reference
-from twin.params import ParamSet
-from twin.reference import Reference
+from twin.core.params import ParamSet
+from twin.core.reference import Reference
 
 
 def draw_episode(cfg: EnvConfig, rng: np.random.Generator) -> tuple[ParamSet, Reference]:
     """The true parameters and the reference of one episode.
 
     Parameters vary with ``cfg.vary`` exactly as ``aero-twin sweep --vary`` varies them
-    (:func:`twin.sweep.draw_values`, :func:`twin.sweep.draw_sets`), from a seed drawn from ``rng``.
+    (:func:`twin.analysis.sweep.draw_values`, :func:`twin.analysis.sweep.draw_sets`), from a seed drawn from ``rng``.
     """
     p = cfg.params
     if cfg.vary:
-        from twin.sweep import draw_sets, draw_values
+        from twin.analysis.sweep import draw_sets, draw_values
         values = draw_values(cfg.params, list(cfg.vary), 1, int(rng.integers(2**63 - 1)))
         p = draw_sets(cfg.params, list(cfg.vary), values, cfg.plant)[0]
     if cfg.reference_kind == "scenario":

@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from twin import params as paramsets
-from twin import scenarios
-from twin.errors import UserError
-from twin.params import ParamSet
-from twin.plant import Disturbance
-from twin.plants import KINDS as PLANT_KINDS
-from twin.sensors import Realism
+from twin.core import params as paramsets
+from twin.sim import scenarios
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
+from twin.plants.base import Disturbance
+from twin.plants.registry import KINDS as PLANT_KINDS
+from twin.plants.sensors import Realism
 from twin.envs.references import DRAWN
 from twin.envs.reward import DEFAULT_WEIGHTS, RewardWeights
-from twin.units import rad
+from twin.core.units import rad
 from controllers.observation import INTEGRAL_LIMIT
 
 ENV_ID = "AeroTwin-v0"
@@ -54,7 +54,7 @@ class EnvConfig:
     initial_state : ndarray, shape (4,)
     control_rate_hz : float
     episode_steps : int
-    vary : tuple of twin.sweep.Variation
+    vary : tuple of twin.analysis.sweep.Variation
     reference_range : (float, float)
         rad, for ``steps`` and ``random``.
     omega_range : (float, float)
@@ -186,7 +186,7 @@ def _disturbance(value, base: Disturbance) -> Disturbance:
 
 
 def _vary(value, nominal: ParamSet, plant: str) -> tuple:
-    from twin.sweep import draw_sets, draw_values, parse_vary
+    from twin.analysis.sweep import draw_sets, draw_values, parse_vary
     if value is None or value == "" or value == ():
         return ()
     items = value.split(",") if isinstance(value, str) else value

@@ -1,10 +1,10 @@
 """The references of the environments: drawn per episode, evaluated for many helicopters at once.
 
-Each episode's reference is a :class:`twin.reference.Reference` (one per-axis signal, the kind a
+Each episode's reference is a :class:`twin.core.reference.Reference` (one per-axis signal, the kind a
 scenario file holds): the scenario's own (``case1``, a file), a set point drawn per episode
 (``steps``) or a sine drawn per episode (``random``). :class:`ReferenceBank` evaluates ``n`` of them
 at once on arrays (the vector environment's thousand helicopters each follow their own); it is the
-formula of :meth:`twin.reference.AxisSignal.at` on arrays, checked against it in tests/test_envs.py.
+formula of :meth:`twin.core.reference.AxisSignal.at` on arrays, checked against it in tests/test_envs.py.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from twin.reference import AxisSignal, Reference
+from twin.core.reference import AxisSignal, Reference
 
 #: The kinds of reference the ``scenario`` option names besides a scenario (name or file).
 DRAWN = ("steps", "random")

@@ -1,10 +1,10 @@
 """The environment's plant when ``connect=URL``: a MAVLink vehicle, the twin's or the stand's.
 
-:class:`StandPlant` wraps the remote plant of ``fly`` (:class:`twin.mavlink.remote_plant.RemotePlant`)
+:class:`StandPlant` wraps the remote plant of ``fly`` (:class:`twin.io.mavlink.remote_plant.RemotePlant`)
 so the environment drives a vehicle with the same safety as ``fly``: the vehicle arms at reset and
 disarms (0 V) on :meth:`StandPlant.close`; a realtime vehicle's command watchdog (50 ms) drops to
 0 V and disarms if the agent stops sending, and the episode then ends with
-:class:`~twin.mavlink.remote_plant.VehicleStopped`.
+:class:`~twin.io.mavlink.remote_plant.VehicleStopped`.
 
 What differs from the simulated environment, and why:
 
@@ -30,12 +30,12 @@ import types
 
 import numpy as np
 
-from twin.errors import UserError
-from twin.mavlink import protocol as P
-from twin.mavlink.links import open_channel, wait
-from twin.mavlink.params import f32
-from twin.mavlink.remote_plant import SKIP_IDS, RemotePlant, VehicleStopped
-from twin.plant import Measurement
+from twin.core.errors import UserError
+from twin.io.mavlink import protocol as P
+from twin.io.mavlink.links import open_channel, wait
+from twin.io.mavlink.param_protocol import f32
+from twin.io.mavlink.remote_plant import SKIP_IDS, RemotePlant, VehicleStopped
+from twin.core.measurement import Measurement
 
 
 class StandPlant:
@@ -55,8 +55,8 @@ class StandPlant:
     """
 
     def __init__(self, cfg, connect_timeout_s: float = 5.0, clock=time.monotonic):
-        from twin.mavlink.fly import vehicle_settings
-        from twin.mavlink.signing import load_key
+        from twin.io.mavlink.fly import vehicle_settings
+        from twin.io.mavlink.signing import load_key
         self.cfg = cfg
         self.clock = clock
         key = load_key(cfg.signing_key) if cfg.signing_key else None

@@ -32,9 +32,12 @@ class RunResult:
     summary: dict
 
 
-def controller_for(sc: Scenario, name: str, belief, control_period: float):
-    """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
-    controller = make_controller(name, belief, control_period, learning=sc.learning)
+def controller_for(sc: Scenario, name: str, belief, control_period: float, policy=None,
+                   policy_rate_hz: float | None = None):
+    """The controller ``name`` configured as the scenario says (with its known excitation added, if any);
+    ``policy`` and ``policy_rate_hz`` for the ``policy`` controller (:mod:`controllers.policy`)."""
+    controller = make_controller(name, belief, control_period, learning=sc.learning, policy=policy,
+                                 policy_rate_hz=policy_rate_hz)
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")
@@ -94,13 +97,14 @@ def run_meta(sc: Scenario, controller, plant_kind: str, true_params, belief) -> 
 def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco", *,
                  params: str | None = None, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
-                 recorders=(), progress=None, make_recorders=None, engine: str = "auto") -> RunResult:
+                 recorders=(), progress=None, make_recorders=None, engine: str = "auto", policy=None,
+                 policy_rate_hz: float | None = None) -> RunResult:
     """Run one controller on one plant through a scenario.
 
     Parameters
     ----------
     sc : Scenario
-    controller_name : {'learning', 'pid', 'lqr'}
+    controller_name : {'learning', 'pid', 'lqr', 'policy'}
     plant_kind : {'mujoco', 'analytic'}
     params, controller_params : str, optional
         Override the scenario's true and believed parameter sets (name or TOML path).
@@ -119,13 +123,15 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
         ``progress(fraction)``.
     engine : {'auto', 'compiled', 'python'}
         Who runs the steps (:func:`twin.sim.loop.run_loop`).
+    policy, policy_rate_hz : optional
+        The learned policy of the ``policy`` controller (``module:function`` or a callable) and its rate.
     """
     true_params = paramsets.load(params or sc.params)
     belief = paramsets.load(controller_params or sc.controller_params)
     realism = effective_realism(sc, realistic, seed)
     plant = make_plant(plant_kind, true_params, control_period=sc.control_period,
                        disturbance=sc.disturbance, realism=realism)
-    controller = controller_for(sc, controller_name, belief, sc.control_period)
+    controller = controller_for(sc, controller_name, belief, sc.control_period, policy, policy_rate_hz)
     meta = run_meta(sc, controller, plant_kind, true_params, belief)
     meta["realism"] = realism_meta(realism)
     extra = list(recorders) + (list(make_recorders(true_params)) if make_recorders else [])

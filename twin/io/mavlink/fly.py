@@ -86,7 +86,7 @@ class FlyResult(RunResult):
 def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
-                 connect_timeout_s: float = 5.0) -> FlyResult:
+                 connect_timeout_s: float = 5.0, policy=None, policy_rate_hz: float | None = None) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
 
     Raises
@@ -101,7 +101,7 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     log = log or (lambda level, text: None)
     belief = paramsets.load(controller_params or sc.controller_params)
     true_params = paramsets.load(sc.params)
-    controller = controller_for(sc, controller_name, belief, sc.control_period)
+    controller = controller_for(sc, controller_name, belief, sc.control_period, policy, policy_rate_hz)
     channel = open_channel(connect, "control", *P.CONTROLLER_ID, key=key, skip_ids=SKIP_IDS)
     try:
         plant = RemotePlant(channel, tunables=controller_table(controller), log=log,
