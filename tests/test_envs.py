@@ -365,7 +365,7 @@ def test_rgb_array_renders_the_attitude():
     (dict(observe_true_state="yes"), "observe_true_state"),
     (dict(reference_range_deg=(10,)), "reference_range_deg"),
     (dict(omega_range_rad_s=(2.0, 1.0)), "omega_range_rad_s"),
-    (dict(render_mode="human"), "render_mode"),
+    (dict(render_mode="ansi"), "render_mode"),
     (dict(connect="udpout:127.0.0.1:9", plant="mujoco"), "plant"),
     (dict(connect="udpout:127.0.0.1:9", vary="Jp=10%"), "vary"),
     (dict(connect="nowhere"), "connect"),

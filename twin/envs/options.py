@@ -228,7 +228,7 @@ def make_config(scenario: str = "case1", plant: str | None = None, params=None, 
         try:
             sc = scenarios.load(scenario)
         except UserError as exc:
-            raise _bad("scenario", f"{exc} (or 'steps' or 'random')") from None
+            raise _bad("scenario", f"{str(exc).rstrip('.')}, nor steps or random.") from None
         if sc.excitation is not None:
             raise _bad("scenario", f"'{sc.name}' is an open-loop excitation, not something to track.")
         kind = "scenario"
