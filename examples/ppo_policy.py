@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 #: The rate the policy was trained at (the environment's control_rate_hz); PolicyController reads it.
-CONTROL_RATE_HZ = 100.0
+CONTROL_RATE_HZ = 50.0
 
 
 class SavedPolicy:

@@ -2,9 +2,15 @@
 
     .venv/bin/python examples/train_ppo.py --minutes 8 --out out/ppo
 
-1. Training: ``AeroTwin-v0`` with ``scenario="case1"`` (theta_d = 10 cos t deg, psi_d = 45 sin(t/4) deg,
-   the 0.5 rad/s^2 disturbance on both axes, the paper's parameter set, MuJoCo twin), 100 Hz control,
-   60-s episodes, ``--envs`` twins in one vector environment on the batch engine
+1. Training: ``AeroTwin-v0`` with Case I's conditions (the 0.5 rad/s^2 disturbance on both axes, the
+   paper's parameter set, MuJoCo twin) and, by default, a random sine reference per axis and episode
+   (``scenario="random"``: amplitudes up to 12 deg pitch and 50 deg yaw, 0.2-1.2 rad/s), which covers
+   Case I's references (10 cos t deg, 45 sin(t/4) deg) and what lies around them; 50 Hz control, 8-s
+   episodes (short, so a policy that loses the beam starts again soon). The policy is linear in the
+   normalized observation (``net_arch pi=[]``: gains on the errors, their integral and the reference,
+   a learned PID with feed-forward; the value function has two layers of 64), which PPO finds in a
+   budget of minutes where a two-layer policy did not (docs/gym.md). ``--envs`` twins in one
+   vector environment on the batch engine
    (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``, adapted below to
    Stable-Baselines3's VecEnv), observations normalized by SB3's VecNormalize. Torch on one thread (the
    machine is shared). Training stops after ``--timesteps`` steps or ``--minutes`` of wall clock,
@@ -12,7 +18,7 @@
 2. Saved: ``OUT/policy.zip`` and ``OUT/normalization.npz``; ``examples/ppo_policy.py:act`` loads them,
    so ``aero-twin run --controller policy --policy examples/ppo_policy.py:act`` flies the policy.
 3. Compared: the learning controller, PID, LQR and the policy on the same run (``run_scenario`` of
-   Case I, 60 s, MuJoCo twin, 1 kHz loop; the policy evaluated at 100 Hz and held), written as
+   Case I, 60 s, MuJoCo twin, 1 kHz loop; the policy evaluated at 50 Hz and held), written as
    ``OUT/table.md``, ``OUT/summary.json`` (with the training's figures) and the paper-style overlays.
 
 Needs the ``rl`` extra: ``scripts/setup rl`` (gymnasium, stable-baselines3, torch).
@@ -21,6 +27,7 @@ Needs the ``rl`` extra: ``scripts/setup rl`` (gymnasium, stable-baselines3, torc
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -30,6 +37,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Discount per step: at 50 Hz a horizon of about one second.
+GAMMA = 0.98
 sys.path.insert(0, str(ROOT / "examples"))
 
 
@@ -93,17 +102,22 @@ def train(args) -> dict:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from ppo_policy import CONTROL_RATE_HZ
+    from twin.sim import scenarios
 
     torch.set_num_threads(1)
-    options = dict(scenario="case1", plant="mujoco", control_rate_hz=CONTROL_RATE_HZ, episode_s=args.episode_s)
-    env = VecNormalize(sb3_vec_env(args.envs, args.seed, **options), norm_obs=True, norm_reward=True,
-                       clip_obs=10.0, gamma=0.99)
-    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=256, n_epochs=5, learning_rate=3e-4,
-                gamma=0.99, gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, seed=args.seed, device="cpu",
-                policy_kwargs=dict(net_arch=[64, 64], log_std_init=-1.0), verbose=0)
+    case1 = scenarios.load("case1")
+    options = dict(scenario=args.train_scenario, plant="mujoco", control_rate_hz=CONTROL_RATE_HZ,
+                   episode_s=args.episode_s, params=case1.params,
+                   disturbance=dataclasses.asdict(case1.disturbance),
+                   reference_range_deg=(12.0, 50.0), omega_range_rad_s=(0.2, 1.2))
+    env = VecNormalize(VecMonitor(sb3_vec_env(args.envs, args.seed, **options)), norm_obs=True, norm_reward=True,
+                       clip_obs=10.0, gamma=GAMMA)
+    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=1024, n_epochs=10, learning_rate=3e-4,
+                gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, seed=args.seed, device="cpu",
+                policy_kwargs=dict(net_arch=dict(pi=[], vf=[64, 64]), log_std_init=-1.5), verbose=0)
     deadline = time.monotonic() + 60.0 * args.minutes
 
     class Clock(BaseCallback):
@@ -115,7 +129,7 @@ def train(args) -> dict:
         def _on_rollout_end(self) -> None:
             ep = [e["r"] for e in self.model.ep_info_buffer] if self.model.ep_info_buffer else []
             print(f"train_ppo: {self.num_timesteps} steps, {time.monotonic() - start:.0f} s"
-                  + (f", mean episode reward (normalized) {np.mean(ep):.3g}" if ep else ""), flush=True)
+                  + (f", mean episode reward {np.mean(ep):.4g}" if ep else ""), flush=True)
 
     start = time.monotonic()
     model.learn(total_timesteps=args.timesteps, callback=Clock())
@@ -162,9 +176,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--timesteps", type=int, default=2_000_000, help="PPO steps at most (default: %(default)s)")
     p.add_argument("--minutes", type=float, default=8.0, help="wall-clock limit of training (default: %(default)s)")
-    p.add_argument("--envs", type=int, default=16, help="twins in the vector environment (default: %(default)s)")
-    p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per twin (default: %(default)s)")
-    p.add_argument("--episode-s", type=float, default=60.0, help="training episode, s (default: Case I's 60)")
+    p.add_argument("--envs", type=int, default=32, help="twins in the vector environment (default: %(default)s)")
+    p.add_argument("--n-steps", type=int, default=128, help="PPO rollout length per twin (default: %(default)s)")
+    p.add_argument("--train-scenario", default="random", choices=("random", "case1"),
+                   help="what to train on: random sines (up to 12 deg pitch, 50 deg yaw, 0.2-1.2 rad/s, a new one "
+                        "each episode) or Case I's own references; either way with Case I's disturbance and "
+                        "parameters (default: %(default)s)")
+    p.add_argument("--episode-s", type=float, default=8.0, help="training episode, s (default: %(default)s)")
     p.add_argument("--compare-s", type=float, default=60.0, help="length of the comparison runs, s (default: 60)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/ppo", help="output directory (default: %(default)s)")

@@ -34,6 +34,9 @@ the JSON (:func:`run_bench`), with the issue's targets:
     From :mod:`twin.analysis.bench_mavlink` (a vehicle process on loopback).
 ``render_fps`` (>= 60)
     From :func:`twin.present.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
+``env_steps_per_s[n]``, ``single_env_steps_per_s``, ``vector_env_efficiency`` (>= 0.7)
+    The Gymnasium environments' stepping (:mod:`twin.envs.throughput`, handed in by ``aero-twin
+    bench`` as an extra measurement, since the environments are a front end above this layer).
 
 A figure that cannot be measured here is ``null`` with the reason in ``unavailable``.
 """
@@ -61,6 +64,7 @@ TARGETS = {
     "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
     "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
     "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
+    "vector_env_efficiency": (">=", 0.7),
 }
 
 
@@ -407,8 +411,12 @@ def render(seconds: float) -> tuple[float | None, dict, str | None]:
 
 
 # -- the whole benchmark -----------------------------------------------------------------------------
-def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, extras=()) -> dict:
     """Measure every figure; ``quick`` shortens each (a smoke run: the figures are then rough).
+
+    ``extras``: ``(name, measure)`` pairs of measurements from layers above this one (the Gymnasium
+    environments); ``measure(quick, say)`` returns figures (with their raw times under ``details``),
+    or raises ImportError when what it measures is not installed (the figures are then null).
 
     Returns
     -------
@@ -459,6 +467,15 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     if reason:
         unavailable["render_fps"] = reason
 
+    for name, measure_extra in extras:
+        try:
+            figures = dict(measure_extra(quick, say))
+        except ImportError as exc:
+            unavailable[name] = f"not installed here ({exc})"
+            continue
+        details[name] = figures.pop("details", {})
+        out.update(figures)
+
     out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
     out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items()}
     out["unavailable"] = unavailable
@@ -487,6 +504,13 @@ def table(doc: dict) -> str:
     for name, v in doc.get("controller_update_us", {}).items():
         rows.append((f"controller_update_us[{name}]", fmt(v), "", ""))
     for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for n, v in doc.get("env_steps_per_s", {}).items():
+        rows.append((f"env_steps_per_s[{n}]", fmt(v), "", ""))
+    if "single_env_steps_per_s" in doc:
+        rows.append(("single_env_steps_per_s", fmt(doc["single_env_steps_per_s"]), "", ""))
+    if "vector_env_efficiency" in doc or "gym" in doc.get("unavailable", {}):
+        key = "vector_env_efficiency"
         rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(w[i]) for i in range(4)).rstrip() for r in rows]

@@ -10,12 +10,12 @@ import sys
 def register(sub) -> None:
     p = sub.add_parser(
         "bench", help="measure the speed figures (single run, logging, python-control peer, batch, controllers, "
-                      "MAVLink, render)",
+                      "MAVLink, render, Gymnasium environments)",
         description="Measure, side by side in one run, the single-run ratio over bare mj_step, the MCAP logging "
                     "overhead, the speed-up over a python-control model of the same closed loop, the batch "
                     "efficiency and throughput, the controllers' update time, the MAVLink lockstep and realtime "
-                    "figures and the render rate; print a table and write them as JSON. A full run takes a few "
-                    "minutes; --quick shortens everything for a smoke run (rough figures).",
+                    "figures, the render rate and the Gymnasium environments' steps per second; print a table "
+                    "and write them as JSON. A full run takes a few minutes; --quick shortens everything for a smoke run (rough figures).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Examples:\n  aero-twin bench --json out/bench.json\n  aero-twin bench --quick --json /tmp/bench.json",
     )
@@ -23,6 +23,14 @@ def register(sub) -> None:
     p.add_argument("--json", default="out/bench.json", metavar="FILE", help="JSON output (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
+
+
+def _gym_throughput(quick: bool, say) -> dict:
+    """The Gymnasium environments' figures (twin/envs/throughput.py); ImportError without the rl extra."""
+    import gymnasium  # noqa: F401  (the rl extra)
+    from twin.envs.throughput import measure
+    steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 2000, 100: 300, 1000: 100}
+    return measure(steps_by_n, repeats=1 if quick else 3, say=say)
 
 
 def main(args) -> int:
@@ -35,7 +43,7 @@ def main(args) -> int:
     from twin.sim.experiment import out_file
 
     out_file(args.json)                   # before minutes of measuring
-    doc = run_bench(quick=args.quick, progress=say)
+    doc = run_bench(quick=args.quick, progress=say, extras=[("gym", _gym_throughput)])
     path = write_json(doc, args.json)
     print(table(doc))
     print(f"wrote {path}")

@@ -1,0 +1,87 @@
+"""How fast the environments step (a benchmark, run by ``aero-twin bench``; never a timed test).
+
+``env_steps_per_s[n]``
+    Sub-environment steps per wall second of ``AeroTwin-v0``'s vector environment with ``n`` twins
+    (MuJoCo, Case I, the paper's set, the default 100 Hz: ten 1-ms physics steps per step), random
+    actions drawn beforehand; ``single_env_steps_per_s`` the same for one ``gymnasium.make`` environment.
+``vector_env_efficiency`` (>= 0.7)
+    At the largest ``n`` (1000), the batch engine's bare stepping of the same model, ``plant.step``
+    of the same batch plant (:func:`twin.sim.batch.make_batch_plant`) with the same actions scaled to
+    volts and nothing else, over the vector environment's stepping: bare time / environment time.
+    What the environment adds is its observation, reward and info on ``(n, .)`` arrays.
+
+Each figure is the best of ``repeats`` interleaved measurements (the machine is shared).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+
+def measure(steps_by_n: dict[int, int], repeats: int = 1, say=None) -> dict:
+    """The figures above, with the raw times under ``details``."""
+    import gymnasium as gym
+    import numpy as np
+
+    import twin.envs  # noqa: F401  (registers AeroTwin-v0)
+    from twin.envs.options import PHYSICS_DT
+    from twin.sim.batch import make_batch_plant
+
+    say = say or (lambda text: None)
+    options = dict(scenario="case1", plant="mujoco", episode_s=1e5)     # no reset inside a timed window
+    out = {"env_steps_per_s": {}, "details": {"options": options, "per_n": {}}}
+    largest = max(steps_by_n)
+    rng = np.random.default_rng(0)
+    for n, steps in steps_by_n.items():
+        say(f"vector environment: n = {n}, {steps} steps, {repeats}x")
+        venv = gym.make_vec("AeroTwin-v0", num_envs=n, vectorization_mode="vector_entry_point", **options)
+        actions = rng.uniform(-1.0, 1.0, (steps, n, 2)).astype(np.float32)
+        env_s = bare_s = math.inf
+        try:
+            for _ in range(max(1, repeats)):
+                venv.reset(seed=0)
+                start = time.perf_counter()
+                for a in actions:
+                    venv.step(a)
+                env_s = min(env_s, time.perf_counter() - start)
+                if n == largest:
+                    cfg = venv.cfg
+                    plant = make_batch_plant(cfg.plant, [cfg.params] * n, control_period=cfg.control_period,
+                                             physics_dt=PHYSICS_DT, disturbance=cfg.disturbance, realism=cfg.realism)
+                    volts = actions.astype(float) * cfg.params.v_max
+                    try:
+                        plant.reset(cfg.initial_state)
+                        start = time.perf_counter()
+                        for v in volts:
+                            plant.step(v)
+                        bare_s = min(bare_s, time.perf_counter() - start)
+                    finally:
+                        plant.close()
+            control_rate = venv.cfg.control_rate_hz
+        finally:
+            venv.close()
+        entry = {"steps": steps, "env_s": env_s, "us_per_env_step": env_s / (n * steps) * 1e6}
+        out["env_steps_per_s"][n] = n * steps / env_s
+        if n == largest:
+            entry["bare_s"] = bare_s
+            out["vector_env_efficiency"] = bare_s / env_s
+            out["details"]["efficiency_n"] = n
+        out["details"]["per_n"][str(n)] = entry
+    out["details"]["control_rate_hz"] = control_rate
+    say("single environment: gymnasium.make")
+    env = gym.make("AeroTwin-v0", **options)
+    steps = max(steps_by_n[min(steps_by_n)], 1)
+    actions = rng.uniform(-1.0, 1.0, (steps, 2)).astype(np.float32)
+    best = math.inf
+    try:
+        for _ in range(max(1, repeats)):
+            env.reset(seed=0)
+            start = time.perf_counter()
+            for a in actions:
+                env.step(a)
+            best = min(best, time.perf_counter() - start)
+    finally:
+        env.close()
+    out["single_env_steps_per_s"] = steps / best
+    return out
