@@ -8,7 +8,7 @@ import sys
 
 from twin.sim import scenarios
 from twin.commands.common import WITH_POLICY, add_policy_options, add_scenario, check_duration, check_policy
-from twin.sim.experiment import out_dir
+from twin.core.outputs import out_dir
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
 from twin.io.mavlink.signing import load_key
