@@ -79,7 +79,10 @@ class StandPlant:
                 if "MEAS_ACCEL" not in self.remote.vehicle_params:
                     del settings["MEAS_ACCEL"]
                 for name, value in settings.items():
-                    echoed = self.remote.set_vehicle_param(name, value)
+                    for _ in range(3):     # a late echo (a busy realtime vehicle) reads as a refusal: ask again
+                        echoed = self.remote.set_vehicle_param(name, value)
+                        if echoed == f32(value):
+                            break
                     if echoed != f32(value):
                         raise UserError(f"the vehicle on {cfg.connect} refused {name} = {value:g} "
                                         f"({self.remote.last_text or 'kept ' + format(echoed, 'g')}).")
