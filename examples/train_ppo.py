@@ -9,7 +9,9 @@
    episodes (short, so a policy that loses the beam starts again soon). The policy is linear in the
    normalized observation (``net_arch pi=[]``: gains on the errors, their integral and the reference,
    a learned PID with feed-forward; the value function has two layers of 64), which PPO finds in a
-   budget of minutes where a two-layer policy did not (docs/gym.md). ``--envs`` twins in one
+   budget of minutes where a two-layer policy did not (docs/gym.md). It trains on ``-log(1 + cost)``,
+   a monotone transform of the environment's reward (``--no-log-cost`` for the reward as it is), and
+   the episode returns printed are of that. ``--envs`` twins in one
    vector environment on the batch engine
    (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``, adapted below to
    Stable-Baselines3's VecEnv), observations normalized by SB3's VecNormalize. Torch on one thread (the
@@ -42,8 +44,11 @@ GAMMA = 0.98
 sys.path.insert(0, str(ROOT / "examples"))
 
 
-def sb3_vec_env(num_envs: int, seed: int, **options):
-    """``AeroTwin-v0``'s vector environment as a Stable-Baselines3 VecEnv (SAME_STEP autoreset, as SB3 wants)."""
+def sb3_vec_env(num_envs: int, seed: int, log_cost: bool = True, **options):
+    """``AeroTwin-v0``'s vector environment as a Stable-Baselines3 VecEnv (SAME_STEP autoreset, as SB3 wants).
+
+    ``log_cost``: train on ``-log(1 + cost)`` instead of the environment's reward ``-cost`` (the same order of
+    every step, but a beam lost by radians no longer outweighs everything else in the return's scale)."""
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecEnv
 
@@ -68,6 +73,8 @@ def sb3_vec_env(num_envs: int, seed: int, **options):
         def step_wait(self):
             obs, reward, terminated, truncated, info = self.venv.step(self._actions)
             done = terminated | truncated
+            if log_cost:
+                reward = -np.log1p(-reward)
             infos = [{} for _ in range(self.num_envs)]
             if done.any():
                 final = info["final_obs"]
@@ -113,8 +120,8 @@ def train(args) -> dict:
                    episode_s=args.episode_s, params=case1.params,
                    disturbance=dataclasses.asdict(case1.disturbance),
                    reference_range_deg=(12.0, 50.0), omega_range_rad_s=(0.2, 1.2))
-    env = VecNormalize(VecMonitor(sb3_vec_env(args.envs, args.seed, **options)), norm_obs=True, norm_reward=True,
-                       clip_obs=10.0, gamma=GAMMA)
+    env = VecNormalize(VecMonitor(sb3_vec_env(args.envs, args.seed, args.log_cost, **options)), norm_obs=True,
+                       norm_reward=True, clip_obs=10.0, gamma=GAMMA)
     model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=1024, n_epochs=10, learning_rate=3e-4,
                 gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, seed=args.seed, device="cpu",
                 policy_kwargs=dict(net_arch=dict(pi=[], vf=[64, 64]), log_std_init=-1.5), verbose=0)
@@ -142,7 +149,7 @@ def train(args) -> dict:
     env.close()
     return {"timesteps": int(model.num_timesteps), "wall_s": wall, "envs": args.envs, "options": options,
             "n_steps": args.n_steps, "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
-            "seed": args.seed}
+            "seed": args.seed, "log_cost": args.log_cost, "policy_net": "linear (pi=[]), value [64, 64]"}
 
 
 def compare(args) -> dict:
@@ -183,6 +190,8 @@ def main(argv=None) -> int:
                         "each episode) or Case I's own references; either way with Case I's disturbance and "
                         "parameters (default: %(default)s)")
     p.add_argument("--episode-s", type=float, default=8.0, help="training episode, s (default: %(default)s)")
+    p.add_argument("--no-log-cost", dest="log_cost", action="store_false",
+                   help="train on the environment's reward as it is, not on -log(1 + cost)")
     p.add_argument("--compare-s", type=float, default=60.0, help="length of the comparison runs, s (default: 60)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/ppo", help="output directory (default: %(default)s)")

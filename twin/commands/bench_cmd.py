@@ -29,7 +29,7 @@ def _gym_throughput(quick: bool, say) -> dict:
     """The Gymnasium environments' figures (twin/envs/throughput.py); ImportError without the rl extra."""
     import gymnasium  # noqa: F401  (the rl extra)
     from twin.envs.throughput import measure
-    steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 2000, 100: 300, 1000: 100}
+    steps_by_n = {1: 200, 100: 20, 1000: 5} if quick else {1: 2000, 100: 200, 1000: 50}
     return measure(steps_by_n, repeats=1 if quick else 3, say=say)
 
 

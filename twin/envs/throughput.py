@@ -6,11 +6,14 @@
     actions drawn beforehand; ``single_env_steps_per_s`` the same for one ``gymnasium.make`` environment.
 ``vector_env_efficiency`` (>= 0.7)
     At the largest ``n`` (1000), the batch engine's bare stepping of the same model, ``plant.step``
-    of the same batch plant (:func:`twin.sim.batch.make_batch_plant`) with the same actions scaled to
-    volts and nothing else, over the vector environment's stepping: bare time / environment time.
-    What the environment adds is its observation, reward and info on ``(n, .)`` arrays.
+    of a batch plant of the same parameters (:func:`twin.sim.batch.make_batch_plant`) with the same
+    actions scaled to volts and nothing else, over the vector environment's stepping: bare time /
+    environment time. What the environment adds is its observation, reward and info on ``(n, .)``
+    arrays. The two are stepped alternately, one step each in turn, through the same states, so the
+    load of a shared machine falls on both alike (measured one after the other, a figure moved by a
+    third between runs on a loaded machine).
 
-Each figure is the best of ``repeats`` interleaved measurements (the machine is shared).
+Each figure is the best of ``repeats`` measurements.
 """
 
 from __future__ import annotations
@@ -38,29 +41,38 @@ def measure(steps_by_n: dict[int, int], repeats: int = 1, say=None) -> dict:
         venv = gym.make_vec("AeroTwin-v0", num_envs=n, vectorization_mode="vector_entry_point", **options)
         actions = rng.uniform(-1.0, 1.0, (steps, n, 2)).astype(np.float32)
         env_s = bare_s = math.inf
+        cfg = venv.cfg
+        plant = None
+        if n == largest:
+            plant = make_batch_plant(cfg.plant, [cfg.params] * n, control_period=cfg.control_period,
+                                     physics_dt=PHYSICS_DT, disturbance=cfg.disturbance, realism=cfg.realism)
+        volts = actions.astype(float) * cfg.params.v_max
+        clock = time.perf_counter
         try:
             for _ in range(max(1, repeats)):
                 venv.reset(seed=0)
-                start = time.perf_counter()
-                for a in actions:
-                    venv.step(a)
-                env_s = min(env_s, time.perf_counter() - start)
-                if n == largest:
-                    cfg = venv.cfg
-                    plant = make_batch_plant(cfg.plant, [cfg.params] * n, control_period=cfg.control_period,
-                                             physics_dt=PHYSICS_DT, disturbance=cfg.disturbance, realism=cfg.realism)
-                    volts = actions.astype(float) * cfg.params.v_max
-                    try:
-                        plant.reset(cfg.initial_state)
-                        start = time.perf_counter()
-                        for v in volts:
-                            plant.step(v)
-                        bare_s = min(bare_s, time.perf_counter() - start)
-                    finally:
-                        plant.close()
-            control_rate = venv.cfg.control_rate_hz
+                env_t = bare_t = 0.0
+                if plant is None:
+                    start = clock()
+                    for a in actions:
+                        venv.step(a)
+                    env_t = clock() - start
+                else:
+                    plant.reset(cfg.initial_state)
+                    for a, v in zip(actions, volts):
+                        t0 = clock()
+                        venv.step(a)
+                        t1 = clock()
+                        plant.step(v)
+                        bare_t += clock() - t1
+                        env_t += t1 - t0
+                    bare_s = min(bare_s, bare_t)
+                env_s = min(env_s, env_t)
+            control_rate = cfg.control_rate_hz
         finally:
             venv.close()
+            if plant is not None:
+                plant.close()
         entry = {"steps": steps, "env_s": env_s, "us_per_env_step": env_s / (n * steps) * 1e6}
         out["env_steps_per_s"][n] = n * steps / env_s
         if n == largest:
