@@ -112,19 +112,28 @@ def train(args) -> dict:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from ppo_policy import CONTROL_RATE_HZ
+    from twin.core import params as paramsets
     from twin.sim import scenarios
 
     torch.set_num_threads(1)
     case1 = scenarios.load("case1")
     options = dict(scenario=args.train_scenario, plant="mujoco", control_rate_hz=CONTROL_RATE_HZ,
                    episode_s=args.episode_s, params=case1.params,
-                   disturbance=dataclasses.asdict(case1.disturbance),
+                   disturbance=dataclasses.asdict(case1.disturbance) if args.train_disturbance else "none",
                    reference_range_deg=(12.0, 50.0), omega_range_rad_s=(0.2, 1.2))
     env = VecNormalize(VecMonitor(sb3_vec_env(args.envs, args.seed, args.log_cost, **options)), norm_obs=True,
                        norm_reward=True, clip_obs=10.0, gamma=GAMMA)
-    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=1024, n_epochs=10, learning_rate=3e-4,
+    model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=1024, n_epochs=10, learning_rate=args.lr,
                 gamma=GAMMA, gae_lambda=0.95, ent_coef=0.0, clip_range=0.2, seed=args.seed, device="cpu",
-                policy_kwargs=dict(net_arch=dict(pi=[], vf=[64, 64]), log_std_init=-1.5), verbose=0)
+                policy_kwargs=dict(net_arch=dict(pi=[], vf=[64, 64]), log_std_init=args.log_std), verbose=0)
+    # The paper's set holds the beam level only with 19 of its 24 V on the front rotor (m g l_cm against
+    # Kpp): a policy starting at 0 V sits on the pitch stop, where small actions change nothing. The
+    # linear policy's bias starts at the hover voltages of the controllers' belief (the paper's set),
+    # K^-1 (m g l_cm, 0) / V_max; PPO learns the rest (every gain, and the bias itself, from there).
+    belief = paramsets.load(case1.controller_params)
+    hover = np.linalg.solve(belief.K, [belief.m * belief.g * belief.l_cm, 0.0]) / belief.v_max
+    with torch.no_grad():
+        model.policy.action_net.bias.copy_(torch.as_tensor(hover, dtype=torch.float32))
     deadline = time.monotonic() + 60.0 * args.minutes
 
     class Clock(BaseCallback):
@@ -149,7 +158,8 @@ def train(args) -> dict:
     env.close()
     return {"timesteps": int(model.num_timesteps), "wall_s": wall, "envs": args.envs, "options": options,
             "n_steps": args.n_steps, "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
-            "seed": args.seed, "log_cost": args.log_cost, "policy_net": "linear (pi=[]), value [64, 64]"}
+            "seed": args.seed, "log_cost": args.log_cost, "lr": args.lr, "log_std_init": args.log_std,
+            "initial_bias": hover.tolist(), "train_disturbance": args.train_disturbance, "policy_net": "linear (pi=[]), value [64, 64]"}
 
 
 def compare(args) -> dict:
@@ -190,6 +200,11 @@ def main(argv=None) -> int:
                         "each episode) or Case I's own references; either way with Case I's disturbance and "
                         "parameters (default: %(default)s)")
     p.add_argument("--episode-s", type=float, default=8.0, help="training episode, s (default: %(default)s)")
+    p.add_argument("--no-train-disturbance", dest="train_disturbance", action="store_false",
+                   help="train without Case I's disturbance (the comparison keeps it)")
+    p.add_argument("--lr", type=float, default=1e-3, help="PPO learning rate (default: %(default)s)")
+    p.add_argument("--log-std", type=float, default=-2.0,
+                   help="initial log standard deviation of the exploration noise, in action units (default: %(default)s)")
     p.add_argument("--no-log-cost", dest="log_cost", action="store_false",
                    help="train on the environment's reward as it is, not on -log(1 + cost)")
     p.add_argument("--compare-s", type=float, default=60.0, help="length of the comparison runs, s (default: 60)")

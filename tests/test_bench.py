@@ -32,6 +32,10 @@ def test_bench_quick_writes_every_key(tmp_path, capsys):
         assert _figure(doc[key]) or (doc[key] is None and doc["unavailable"][key]), key
     # the peer integrates the same closed loop: its trajectory is the project's to round-off
     assert doc["details"]["peer"]["max_abs_state_diff"] < 1e-9
+    # the Gymnasium environments (the rl extra, which the test extra includes)
+    assert set(doc["env_steps_per_s"]) == {"1", "100", "1000"} and all(map(_figure, doc["env_steps_per_s"].values()))
+    assert _figure(doc["vector_env_efficiency"]) and _figure(doc["single_env_steps_per_s"])
+    assert doc["details"]["gym"]["control_rate_hz"] == 100.0
     assert set(doc["targets"]) == set(TARGETS) and doc["machine"]["nproc"] >= 1
     printed = capsys.readouterr().out
     assert "single_run_ratio" in printed and "machine:" in printed
