@@ -1,9 +1,9 @@
 """Train PPO (Stable-Baselines3) on the twin to track the paper's Case I, then fly it against the paper's controllers.
 
-    .venv/bin/python examples/train_ppo.py --minutes 8 --out out/ppo
+    .venv/bin/python examples/train_ppo.py --minutes 9 --out out/ppo
 
-1. Training: ``AeroTwin-v0`` with Case I's conditions (the 0.5 rad/s^2 disturbance on both axes, the
-   paper's parameter set, MuJoCo twin) and, by default, a random sine reference per axis and episode
+1. Training: ``AeroTwin-v0`` on the paper's parameter set (MuJoCo twin; Case I's 0.5 rad/s^2 disturbance
+   only with ``--train-disturbance``) and, by default, a random sine reference per axis and episode
    (``scenario="random"``: amplitudes up to 12 deg pitch and 50 deg yaw, 0.2-1.2 rad/s), which covers
    Case I's references (10 cos t deg, 45 sin(t/4) deg) and what lies around them; 50 Hz control, 8-s
    episodes (short, so a policy that loses the beam starts again soon). The policy is linear in the
@@ -11,8 +11,10 @@
    a learned PID with feed-forward; the value function has two layers of 64), which PPO finds in a
    budget of minutes where a two-layer policy did not (docs/gym.md). It trains on ``-log(1 + cost)``,
    a monotone transform of the environment's reward (``--no-log-cost`` for the reward as it is), and
-   the episode returns printed are of that. ``--envs`` twins in one
-   vector environment on the batch engine
+   the episode returns printed are of that. The policy's bias starts at the hover voltages of the
+   controllers' belief (the paper's set needs 19 of its 24 V to hold the beam level; from 0 V the beam
+   lies on its pitch stop, where small actions change nothing). ``--envs`` twins in one vector
+   environment on the batch engine
    (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``, adapted below to
    Stable-Baselines3's VecEnv), observations normalized by SB3's VecNormalize. Torch on one thread (the
    machine is shared). Training stops after ``--timesteps`` steps or ``--minutes`` of wall clock,
@@ -192,7 +194,7 @@ def compare(args) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--timesteps", type=int, default=2_000_000, help="PPO steps at most (default: %(default)s)")
-    p.add_argument("--minutes", type=float, default=8.0, help="wall-clock limit of training (default: %(default)s)")
+    p.add_argument("--minutes", type=float, default=9.0, help="wall-clock limit of training (default: %(default)s)")
     p.add_argument("--envs", type=int, default=32, help="twins in the vector environment (default: %(default)s)")
     p.add_argument("--n-steps", type=int, default=128, help="PPO rollout length per twin (default: %(default)s)")
     p.add_argument("--train-scenario", default="random", choices=("random", "case1"),
@@ -200,10 +202,11 @@ def main(argv=None) -> int:
                         "each episode) or Case I's own references; either way with Case I's disturbance and "
                         "parameters (default: %(default)s)")
     p.add_argument("--episode-s", type=float, default=8.0, help="training episode, s (default: %(default)s)")
-    p.add_argument("--no-train-disturbance", dest="train_disturbance", action="store_false",
-                   help="train without Case I's disturbance (the comparison keeps it)")
+    p.add_argument("--train-disturbance", action="store_true",
+                   help="train with Case I's disturbance too (the comparison always has it); in 9 minutes this did "
+                        "not leave the hover voltages (docs/gym.md)")
     p.add_argument("--lr", type=float, default=1e-3, help="PPO learning rate (default: %(default)s)")
-    p.add_argument("--log-std", type=float, default=-2.0,
+    p.add_argument("--log-std", type=float, default=-1.5,
                    help="initial log standard deviation of the exploration noise, in action units (default: %(default)s)")
     p.add_argument("--no-log-cost", dest="log_cost", action="store_false",
                    help="train on the environment's reward as it is, not on -log(1 + cost)")
