@@ -11,14 +11,13 @@ import sys
 import numpy as np
 import pytest
 
-from controllers.factory import make_controller
 from controllers.policy import PolicyController, load_policy
 from conftest import ROOT, run_cli
 from twin.core import params as paramsets
 from twin.core.errors import UserError
 from twin.plants.base import Disturbance
 from twin.sim import scenarios
-from twin.sim.experiment import run_scenario
+from twin.sim.experiment import controller_for, run_scenario
 
 POLICY_SOURCE = '''
 import numpy as np
@@ -137,7 +136,7 @@ def test_policy_errors_are_one_sentence(policy_module):
     with pytest.raises(UserError, match="does not divide"):
         PolicyController(lambda obs: np.zeros(2), belief, 1e-3, policy_rate_hz=300.0)
     with pytest.raises(UserError, match="needs a policy"):
-        make_controller("policy", belief, 1e-3)
+        controller_for(scenarios.load("case1"), "policy", belief, 1e-3)
     bad = PolicyController(lambda obs: np.array([np.nan, 0.0]), belief, 1e-3)
     m = type("M", (), {"angles": np.zeros(2), "rates": np.zeros(2), "state": None})()
     with pytest.raises(ValueError, match="not two finite numbers"):

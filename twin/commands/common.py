@@ -8,10 +8,12 @@ from twin.core import params
 
 from twin.sim import scenarios
 from twin.core.errors import UserError
+from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
-CONTROLLER_CHOICES = ("learning", "pid", "lqr")
-#: What --controller takes: the three laws or a learned policy (--policy names it).
+#: ``--controller`` choices: the registered controllers.
+CONTROLLER_CHOICES = CONTROLLER_NAMES
+#: What --controller takes in run, compare and fly: the registered laws or a learned policy (--policy names it).
 WITH_POLICY = CONTROLLER_CHOICES + ("policy",)
 
 

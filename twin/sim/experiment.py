@@ -9,17 +9,19 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, replace
 
-from controllers.factory import make_controller
+from controllers.registry import NAMES, make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
+from twin.core.errors import UserError
 from twin.sim.loop import run_loop
 from twin.plants.registry import make_plant
 from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
 from twin.plants.sensors import Realism
 
-CONTROLLERS = ("learning", "pid", "lqr")
+#: The registered controllers, in order (what ``compare`` and ``reproduce`` run).
+CONTROLLERS = NAMES
 
 
 @dataclass
@@ -32,10 +34,19 @@ class RunResult:
 
 def controller_for(sc: Scenario, name: str, belief, control_period: float, policy=None,
                    policy_rate_hz: float | None = None):
-    """The controller ``name`` configured as the scenario says (with its known excitation added, if any);
-    ``policy`` and ``policy_rate_hz`` for the ``policy`` controller (:mod:`controllers.policy`)."""
-    controller = make_controller(name, belief, control_period, learning=sc.learning, policy=policy,
-                                 policy_rate_hz=policy_rate_hz)
+    """The controller ``name`` configured as the scenario says (with its known excitation added, if any).
+
+    ``policy`` (``module:function`` or a callable) and ``policy_rate_hz`` make the ``policy`` controller
+    (:class:`controllers.policy.PolicyController`): a learned policy, not a registered law, so no
+    scenario table configures it.
+    """
+    if name == "policy":
+        if policy is None:
+            raise UserError("the policy controller needs a policy: --policy MODULE:FUNCTION (e.g. --policy mymod:act).")
+        from controllers.policy import PolicyController
+        controller = PolicyController(policy, belief, control_period, policy_rate_hz=policy_rate_hz)
+    else:
+        controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")

@@ -1,8 +1,8 @@
 """The MCAP recorder: every control step of a run, to a file Foxglove opens without a plugin.
 
 :class:`McapRecorder` implements :class:`twin.core.recording.Recorder` and its optional block method
-(:class:`twin.core.recording.BlockRecorder`). The loop's thread copies each row into a buffer (about
-0.7 us a row, a lock and a clock read included), or a whole block of rows with one slice copy
+(:class:`twin.core.recording.BlockRecorder`). The loop's thread copies each row into a buffer (a
+lock, a clock read and a row copy), or a whole block of rows with one slice copy
 (``record_block``: the same messages, sequence numbers and log times; every row of a block has the
 block's arrival as its publish time). Buffered rows become chunks (:mod:`twin.io.log.chunks`),
 compressed with zstd (:mod:`twin.io.log.mcapfile`) and written, each chunk followed by a flush to the
@@ -16,9 +16,8 @@ a file. Who writes the chunks is a choice (``writes_in_loop``):
   the vehicle) needs, since a chunk costs milliseconds;
 - the loop's own thread, for simulated runs (``run``, ``compare``, ``reproduce``): a second thread
   sharing the GIL with a loop that releases it at every ``mj_step`` makes the two hand the GIL back
-  and forth thousands of times a second, which costs more than the writing itself (measured, Case I
-  on MuJoCo with the Python loop: +15-17 us a step with the thread, +4-6 us written in the loop,
-  before the encoding of docs/logs.md's 2026-12-15 figures). A watchdog thread still
+  and forth thousands of times a second, which costs more than the writing itself (docs/logs.md,
+  "Cost", has the figures and the commands). A watchdog thread still
   writes what waits when the loop stops recording (a stall), so the SIGKILL bound holds either way.
   The compiled loop (:mod:`twin.sim.kernel`) holds no GIL while it computes a block, so
   :func:`twin.sim.loop.run_loop` gives it the writer thread instead, which then works on another core.
@@ -30,7 +29,7 @@ What the file holds (docs/logs.md has the full list):
   by the monotonic clock) when the row (or its block) was handed over, sequence = step index;
 - ``/tf`` (``foxglove.FrameTransforms``) each step, ``/aero/scene`` (``foxglove.SceneUpdate``) once,
   ``/log`` (``foxglove.Log``) for events;
-- metadata ``aero-twin`` (the run's metadata, each value JSON-encoded), ``aero-twin.core.recording``
+- metadata ``aero-twin`` (the run's metadata, each value JSON-encoded), ``aero-twin.recording``
   (channel order, format) and, at the end, ``aero-twin.end`` (steps, wall time, the summary if one
   is given); the MJCF as attachment ``model.xml``.
 """
@@ -52,13 +51,13 @@ from twin.io.log.chunks import StepLayout, log_times_ns, message_record
 from twin.io.log.mcapfile import McapFile
 from twin.io.log.schemas import CHANNELS_KEY, row_topics
 
-#: Version of the layout described in docs/logs.md, stored in the ``aero-twin.core.recording`` metadata.
+#: Version of the layout described in docs/logs.md, stored in the ``aero-twin.recording`` metadata.
 FORMAT_VERSION = "1"
 #: Default bound on the wall-clock logging a SIGKILL may lose, s (the issue asks for at most 1 s).
 FLUSH_INTERVAL_S = 0.5
 #: Default steps per chunk when the loop runs faster than real time (~1.4 MB uncompressed per chunk
 #: at 705 bytes a step: the chunk being laid out and compressed stays in a core's L2 cache, which
-#: made logging ~0.3 us a step cheaper than 8192 steps did; the file is the same size).
+#: made logging cheaper than 8192 steps did, for the same file size; docs/logs.md, "Cost").
 CHUNK_STEPS = 2048
 
 
@@ -162,7 +161,7 @@ class McapRecorder:
         run_meta.update(self._extra_meta)
         run_meta.setdefault("aero_twin_version", __version__)
         self._mcap.add_metadata("aero-twin", {str(k): to_json(v) for k, v in run_meta.items()})
-        self._mcap.add_metadata("aero-twin.core.recording", {
+        self._mcap.add_metadata("aero-twin.recording", {
             "format_version": FORMAT_VERSION, "channels": json.dumps(self._channels),
             "flush_interval_s": repr(self._interval)})
         if self._model_xml is not None:
@@ -174,7 +173,10 @@ class McapRecorder:
                                                  float(arms.get("r_y", wellknown.DEFAULT_ARM_M)))
         self._epoch_ns = time.time_ns() - time.perf_counter_ns()
         self._begin_wall = time.perf_counter()
-        self._in_loop = bool(self.writes_in_loop)
+        # A compiled run holds no GIL during a block, so there the writer thread encodes and compresses
+        # on another core while the loop runs (docs/logs.md): it writes in the loop's thread only
+        # under the Python loop.
+        self._in_loop = bool(self.writes_in_loop) and run_meta.get("loop_engine") != "compiled"
         self._new_buffer()
         self._thread = threading.Thread(target=self._writer_loop, name=f"mcap-writer {self.path.name}",
                                         daemon=True)
