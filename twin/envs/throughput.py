@@ -6,7 +6,7 @@
     actions drawn beforehand; ``single_env_steps_per_s`` the same for one ``gymnasium.make`` environment.
 ``vector_env_efficiency`` (>= 0.7)
     At the largest ``n`` (1000), the batch engine's bare stepping of the same model, ``plant.step``
-    of a batch plant of the same parameters (:func:`twin.sim.batch.make_batch_plant`) with the same
+    of a batch plant of the same parameters (:func:`twin.plants.batch.make_batch_plant`) with the same
     actions scaled to volts and nothing else, over the vector environment's stepping: bare time /
     environment time. What the environment adds is its observation, reward and info on ``(n, .)``
     arrays. The two are stepped alternately, one step each in turn, through the same states, so the
@@ -29,7 +29,7 @@ def measure(steps_by_n: dict[int, int], repeats: int = 1, say=None) -> dict:
 
     import twin.envs  # noqa: F401  (registers AeroTwin-v0)
     from twin.envs.options import PHYSICS_DT
-    from twin.sim.batch import make_batch_plant
+    from twin.plants.batch import make_batch_plant
 
     say = say or (lambda text: None)
     options = dict(scenario="case1", plant="mujoco", episode_s=1e5)     # no reset inside a timed window

@@ -1,7 +1,7 @@
 """``AeroTwin-v0`` as a vector environment on the batch engine: ``n`` twins stepped in one call.
 
 ``gymnasium.make_vec("AeroTwin-v0", num_envs=n, vectorization_mode="vector_entry_point", **options)``
-builds :class:`AeroVectorEnv`: one batch plant (:func:`twin.sim.batch.make_batch_plant`) whose rollout
+builds :class:`AeroVectorEnv`: one batch plant (:func:`twin.plants.batch.make_batch_plant`) whose rollout
 ``i`` is sub-environment ``i``, one :class:`~controllers.observation.Observer` and one
 :class:`~twin.envs.references.ReferenceBank` for all of them, so a step is a handful of numpy calls
 on ``(n, .)`` arrays and one ``step`` of the batch.
@@ -95,7 +95,7 @@ class AeroVectorEnv(VectorEnv):
     # -- episodes -----------------------------------------------------------------------------------
     def _new_episodes(self):
         """Draw every sub-environment's episode and reset the batch plant (rebuilt if parameters changed)."""
-        from twin.sim.batch import make_batch_plant
+        from twin.plants.batch import make_batch_plant
         cfg = self.cfg
         drawn = [draw_episode(cfg, rng) for rng in self._rngs]
         sets = [p for p, _ in drawn]
