@@ -11,6 +11,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
     number of steps. Beside it in ``details.single_run``: the same run on the Python loop
     (``python_loop_ratio``) and the steps as one ``mj_step(m, d, nstep)`` call, MuJoCo's own C loop
     (``ratio_to_mujoco_c_loop``), so the figure can be read against both limits.
+``stand_single_run_ratio`` (<= 1.5)
+    The same, on the stand twin: the Case I run with the MuJoCo plant of the rotor-fidelity set
+    ``real-aero`` (models/rotor.xml attached, the air forces set every physics step), over a bare
+    ``mj_step`` loop in Python of that same compiled model. Beside it in ``details.stand_single_run``
+    the Python loop's ratio and the ratio to MuJoCo's C loop.
 ``logging_overhead`` (<= 0.5)
     The same run with a full-rate MCAP log (:class:`twin.io.log.McapRecorder`, closing included):
     ``(with - without) / without``.
@@ -32,6 +37,11 @@ the JSON (:func:`run_bench`), with the issue's targets:
     Microseconds per ``update()`` of each controller, replaying the measurements of a Case I run.
 ``mavlink_lockstep_realtime_factor`` (>= 10), ``mavlink_realtime_p99_latency_ms`` (<= 2)
     From :mod:`twin.analysis.bench_mavlink` (a vehicle process on loopback).
+``mavlink_lockstep_floor_us``, ``mavlink_bridge_us_per_step``, ``mavlink_bridge_over_floor`` (<= 3)
+    From the same lockstep run as the factor: the raw two-process UDP round trip measured around
+    it, the bridge's measured cost per step (the step minus the plant's and the controller's
+    compute), their ratio; ``mavlink_lockstep_verdict`` says in a sentence whether 10x is met,
+    missed, or ruled out by the floor itself (with both numbers).
 ``render_fps`` (>= 60)
     From :func:`twin.present.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
 ``env_steps_per_s[n]``, ``single_env_steps_per_s``, ``vector_env_efficiency`` (>= 0.7)
@@ -61,11 +71,14 @@ from twin.sim import scenarios
 from twin.core.errors import UserError
 
 TARGETS = {
-    "single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
+    "single_run_ratio": ("<=", 1.5), "stand_single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
     "batch_efficiency": (">=", 0.7), "mavlink_lockstep_realtime_factor": (">=", 10.0),
     "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "render_fps": (">=", 60.0),
+    "mavlink_bridge_over_floor": ("<=", 3.0),
     "vector_env_efficiency": (">=", 0.7),
 }
+#: The parts of the benchmark, for ``run_bench(only=...)`` (``aero-twin bench --only``).
+SECTIONS = ("single", "peer", "batch", "controllers", "mavlink", "render", "gym")
 
 
 def machine() -> dict:
@@ -90,17 +103,24 @@ def _case1():
     return sc, paramsets.load(sc.params), paramsets.load(sc.controller_params)
 
 
-def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto") -> tuple[float, object]:
+#: The rotor-fidelity set of ``stand_single_run_ratio``.
+STAND_SET = "real-aero"
+
+
+def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "auto",
+               truth=None) -> tuple[float, object]:
     """Wall seconds of :func:`run_loop` (call to return) for Case I with the learning controller.
 
     ``engine`` as in :func:`run_loop`; ``auto``, what ``aero-twin run`` uses, is the compiled loop
-    wherever it can be built (the loop's ``loop_engine`` metadata says which ran).
+    wherever it can be built (the loop's ``loop_engine`` metadata says which ran). ``truth``: the
+    plant's parameter set instead of Case I's (the stand twin's figure).
     """
     from twin.sim.experiment import controller_for
     from twin.sim.loop import run_loop
     from twin.plants.registry import make_plant
 
-    sc, truth, belief = _case1()
+    sc, case_truth, belief = _case1()
+    truth = case_truth if truth is None else truth
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plant = make_plant(plant_kind, truth, control_period=sc.control_period, disturbance=sc.disturbance,
@@ -115,7 +135,7 @@ def _loop_time(plant_kind: str, seconds: float, recorders=(), engine: str = "aut
         plant.close()
 
 
-def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
+def _bare_mj_step(seconds: float, in_c: bool = False, truth=None) -> float:
     """Wall seconds of ``mj_step`` on the model the MuJoCo plant steps, for the same step count.
 
     ``in_c=False``: a Python loop of ``mj_step`` calls (the issue's baseline). ``in_c=True``: one
@@ -124,7 +144,8 @@ def _bare_mj_step(seconds: float, in_c: bool = False) -> float:
     """
     from twin.plants.mujoco_plant import dynamics_model
 
-    _, truth, _ = _case1()
+    if truth is None:
+        _, truth, _ = _case1()
     model = dynamics_model(truth, 1e-3)  # what MujocoPlant steps (no visual elements), so the ratio is fair
     data = mujoco.MjData(model)
     steps = int(round(seconds / 1e-3))
@@ -163,6 +184,25 @@ def single_run(seconds: float, repeats: int) -> dict:
             "logged_us_per_step": g / us, "python_loop_us_per_step": py / us, "log_bytes": size,
             "single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b,
             "logging_overhead": (g - p) / p}
+
+
+def stand_single_run(seconds: float, repeats: int) -> dict:
+    """``stand_single_run_ratio``: the Case I run on the stand twin over bare mj_step of its model."""
+    truth = paramsets.load(STAND_SET)
+    bare, bare_c, plain, python = [], [], [], []
+    for _ in range(repeats):
+        bare.append(_bare_mj_step(seconds, truth=truth))
+        bare_c.append(_bare_mj_step(seconds, in_c=True, truth=truth))
+        wall, res = _loop_time("mujoco", seconds, truth=truth)
+        plain.append(wall)
+        python.append(_loop_time("mujoco", seconds, engine="python", truth=truth)[0])
+    b, c, p, py = min(bare), min(bare_c), min(plain), min(python)
+    us = int(round(seconds / 1e-3)) / 1e6
+    return {"seconds": seconds, "params": truth.name, "fidelity": truth.fidelity,
+            "engine": res.recording.meta["loop_engine"], "completed": res.completed,
+            "bare_mj_step_s": b, "bare_mj_step_in_c_s": c, "run_s": p, "python_loop_run_s": py,
+            "bare_us_per_step": b / us, "run_us_per_step": p / us, "python_loop_us_per_step": py / us,
+            "stand_single_run_ratio": p / b, "ratio_to_mujoco_c_loop": p / c, "python_loop_ratio": py / b}
 
 
 # -- the python-control peer -------------------------------------------------------------------------
@@ -334,7 +374,7 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
     listed with its reason and the figure comes from the others.
     """
     try:
-        from twin.io.mavlink import bench as mb
+        from twin.analysis import bench_mavlink as mb
     except ImportError as exc:
         reason = f"twin.analysis.bench_mavlink is not importable ({exc})"
         return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason}
@@ -360,6 +400,12 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
             chosen = best(runs, key=lambda d: d[field_name])
             figures[key] = chosen[field_name]
             details[fn] = dict(chosen, runs=[d[field_name] for d in runs], failed_runs=failures)
+            if fn == "lockstep_realtime_factor":
+                # the floor and the bridge of the chosen run: measured in the same run, so their ratio holds
+                figures["mavlink_lockstep_floor_us"] = chosen.get("mavlink_lockstep_floor_us")
+                figures["mavlink_bridge_us_per_step"] = chosen.get("bridge_us_per_step")
+                figures["mavlink_bridge_over_floor"] = chosen.get("bridge_over_floor")
+                figures["mavlink_lockstep_verdict"] = chosen.get("verdict")
         else:
             figures[key] = None
             missing[key] = "; ".join(failures) or f"{fn}() did not run"
@@ -384,12 +430,15 @@ def render(seconds: float) -> tuple[float | None, dict, str | None]:
 
 
 # -- the whole benchmark -----------------------------------------------------------------------------
-def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, extras=()) -> dict:
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, only=None, extras=()) -> dict:
     """Measure every figure; ``quick`` shortens each (a smoke run: the figures are then rough).
 
-    ``extras``: ``(name, measure)`` pairs of measurements from layers above this one (the Gymnasium
-    environments); ``measure(quick, say)`` returns figures (with their raw times under ``details``),
-    or raises ImportError when what it measures is not installed (the figures are then null).
+    ``only``: a sequence of :data:`SECTIONS` to measure (default: all); the others are left out of
+    the document.
+
+    ``extras``: ``(section, measure)`` pairs of measurements from layers above this one (``gym``: the
+    Gymnasium environments); ``measure(quick, say)`` returns figures (with their raw times under
+    ``details``), or raises ImportError when what it measures is not installed (the figures are then null).
 
     Returns
     -------
@@ -405,42 +454,63 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     details: dict = {}
     start = time.perf_counter()
 
-    say(f"single run: {seconds:g} s of Case I on MuJoCo, bare / plain / logged, {repeats}x")
-    s = single_run(seconds, repeats)
-    details["single_run"] = s
-    out["single_run_ratio"] = s["single_run_ratio"]
-    out["logging_overhead"] = s["logging_overhead"]
+    want = set(SECTIONS if only is None else only)
+    unknown = want - set(SECTIONS)
+    if unknown:
+        raise UserError(f"bench: no section {', '.join(sorted(unknown))}; the sections are {', '.join(SECTIONS)}.")
+    if "single" in want:
+        say(f"single run: {seconds:g} s of Case I on MuJoCo, bare / plain / logged, {repeats}x")
+        s = single_run(seconds, repeats)
+        details["single_run"] = s
+        out["single_run_ratio"] = s["single_run_ratio"]
+        out["logging_overhead"] = s["logging_overhead"]
 
-    say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
-    p = peer(seconds, repeats)
-    details["peer"] = p
-    out["peer_speedup"] = p["peer_speedup"]
+    if "single" in want:
+        say(f"stand twin: {seconds:g} s of Case I on the MuJoCo stand twin ({STAND_SET}), bare / plain, {repeats}x")
+        st = stand_single_run(seconds, repeats)
+        details["stand_single_run"] = st
+        out["stand_single_run_ratio"] = st["stand_single_run_ratio"]
 
-    steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
-    say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
-    b = batch(steps_by_n, repeats)
-    details["batch"] = b
-    out["batch_efficiency"] = b["batch_efficiency"]
-    out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
+    if "peer" in want:
+        say(f"peer: python-control against the analytic run, {seconds:g} s, {repeats}x")
+        p = peer(seconds, repeats)
+        details["peer"] = p
+        out["peer_speedup"] = p["peer_speedup"]
 
-    say("controllers: update() over a Case I run")
-    out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
+    if "batch" in want:
+        steps_by_n = {1: 200, 100: 50, 1000: 20} if quick else {1: 5000, 100: 1000, 1000: 1000}
+        say(f"batch: n = {', '.join(map(str, steps_by_n))} on MuJoCo, closed loop and bare stepping, {repeats}x")
+        b = batch(steps_by_n, repeats)
+        details["batch"] = b
+        out["batch_efficiency"] = b["batch_efficiency"]
+        out["batch_rollout_seconds_per_s"] = {n: e["rollout_seconds_per_s"] for n, e in b["per_n"].items()}
 
-    say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
-    mv, missing = mavlink(2.0 if quick else 10.0, repeats)
-    details["mavlink"] = mv.pop("_details", {})
-    out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
-    out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
-    unavailable.update(missing)
+    if "controllers" in want:
+        say("controllers: update() over a Case I run")
+        out["controller_update_us"] = controller_updates(min(seconds, 10.0), repeats)
 
-    say("render: offscreen frames and H.264")
-    fps, rdet, reason = render(2.0 if quick else 10.0)
-    out["render_fps"] = fps
-    details["render"] = rdet
-    if reason:
-        unavailable["render_fps"] = reason
+    if "mavlink" in want:
+        say(f"MAVLink: lockstep and realtime vehicle processes on loopback, {repeats}x")
+        mv, missing = mavlink(2.0 if quick else 10.0, repeats)
+        details["mavlink"] = mv.pop("_details", {})
+        out["mavlink_lockstep_realtime_factor"] = mv.get("mavlink_lockstep_realtime_factor")
+        out["mavlink_realtime_p99_latency_ms"] = mv.get("mavlink_realtime_p99_latency_ms")
+        for key in ("mavlink_lockstep_floor_us", "mavlink_bridge_us_per_step", "mavlink_bridge_over_floor",
+                    "mavlink_lockstep_verdict"):
+            out[key] = mv.get(key)
+        unavailable.update(missing)
+
+    if "render" in want:
+        say("render: offscreen frames and H.264")
+        fps, rdet, reason = render(2.0 if quick else 10.0)
+        out["render_fps"] = fps
+        details["render"] = rdet
+        if reason:
+            unavailable["render_fps"] = reason
 
     for name, measure_extra in extras:
+        if name not in want:
+            continue
         try:
             figures = dict(measure_extra(quick, say))
         except ImportError as exc:
@@ -450,7 +520,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         out.update(figures)
 
     out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
-    out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items()}
+    out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items() if k in out}
     out["unavailable"] = unavailable
     out["details"] = details
     out["bench_wall_s"] = time.perf_counter() - start
@@ -470,14 +540,18 @@ def table(doc: dict) -> str:
     def fmt(x):
         return "null" if x is None else f"{x:.3g}"
 
-    for key in ("single_run_ratio", "logging_overhead", "peer_speedup", "batch_efficiency"):
-        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for key in ("single_run_ratio", "stand_single_run_ratio", "logging_overhead", "peer_speedup",
+                "batch_efficiency"):
+        if key in doc:
+            rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     for n, v in doc.get("batch_rollout_seconds_per_s", {}).items():
         rows.append((f"batch_rollout_seconds_per_s[n={n}]", fmt(v), "", ""))
     for name, v in doc.get("controller_update_us", {}).items():
         rows.append((f"controller_update_us[{name}]", fmt(v), "", ""))
-    for key in ("mavlink_lockstep_realtime_factor", "mavlink_realtime_p99_latency_ms", "render_fps"):
-        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for key in ("mavlink_lockstep_realtime_factor", "mavlink_lockstep_floor_us", "mavlink_bridge_us_per_step",
+                "mavlink_bridge_over_floor", "mavlink_realtime_p99_latency_ms", "render_fps"):
+        if key in doc:
+            rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     for n, v in doc.get("env_steps_per_s", {}).items():
         rows.append((f"env_steps_per_s[{n}]", fmt(v), "", ""))
     if "single_env_steps_per_s" in doc:
@@ -493,6 +567,8 @@ def table(doc: dict) -> str:
     lines.append(f"machine: {m['cpu']}, {m['nproc']} cores, Python {m['python']}, numpy {m['numpy']}, "
                  f"MuJoCo {m['mujoco']}, python-control {m['python_control']}"
                  + (" (quick run: rough figures)" if doc.get("quick") else ""))
+    if doc.get("mavlink_lockstep_verdict"):
+        lines.append(f"mavlink lockstep: {doc['mavlink_lockstep_verdict']}")
     for key, why in doc.get("unavailable", {}).items():
         lines.append(f"{key}: null, {why}")
     return "\n".join(lines)

@@ -20,6 +20,12 @@ Outputs in ``--out``: ``draws.csv`` (one row per draw: the varied values in SI u
 figures of :func:`twin.sim.batch.run_batch`), ``summary.json`` (the set-up, statistics of every figure,
 the worst draws), ``error_distribution.png``, ``worst_draws.png`` (the error histories of the worst
 draws, re-run one by one through :func:`twin.sim.loop.run_loop`) and ``error_vs_parameters.png``.
+
+A draw *fails* when its commanded voltage or its state becomes non-finite (or MuJoCo resets an
+unstable state): its RMS figures are NaN in the table and left out of the statistics, and
+``summary.json`` counts the failures with the reason and their times (``failures``). A sweep in
+which every draw fails has nothing to summarize: ``aero-twin sweep`` refuses it in one sentence
+(:func:`check_some_ran`) and writes nothing.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ import numpy as np
 
 from twin.core import params as paramsets
 from twin.core.errors import UserError
-from twin.core.params import FIELDS, UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS, ParamSet
 from twin.sim.scenarios import Scenario
 
 EXECUTORS = ("local", "ray")
@@ -51,7 +57,7 @@ ENGINES = ("auto", "batch", "compiled")
 FIGURES = ("rms_error_deg_total", "rms_error_deg_pitch", "rms_error_deg_yaw", "max_abs_error_deg_pitch",
            "max_abs_error_deg_yaw", "max_abs_voltage_pitch", "max_abs_voltage_yaw", "saturation_fraction",
            "failed", "fail_time_s")
-_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([^%\s]+)\s*%\s*$")
+_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)?)\s*=\s*([^%\s]+)\s*%\s*$")
 
 
 @dataclass(frozen=True)
@@ -82,8 +88,9 @@ def parse_vary(text: str) -> Variation:
     if not m:
         raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20%.")
     name, pct = m.group(1), m.group(2)
-    if name not in FIELDS:
-        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(FIELDS)}).")
+    if name not in UNITS:
+        raise UserError(f"--vary '{text}': '{name}' is not a parameter (known: {', '.join(k for k in UNITS if '.' not in k)}"
+                        f", and for a rotor-fidelity set main.R ... tail.kd_rev).")
     try:
         value = float(pct)
     except ValueError:
@@ -108,13 +115,16 @@ def draw_values(nominal: ParamSet, variations: list[Variation], n: int, seed: in
     for v in variations:
         if names.count(v.name) > 1:
             raise UserError(f"--vary names '{v.name}' more than once.")
-        if getattr(nominal, v.name) == 0.0:
+        if v.name not in nominal.flat_values():
+            raise UserError(f"--vary {v.name}: the '{nominal.name}' set has no such number (it is of "
+                            f"{nominal.fidelity} fidelity).")
+        if nominal.flat_values()[v.name] == 0.0:
             raise UserError(f"--vary {v.name}: its nominal value in the '{nominal.name}' set is 0, "
                             f"so a percentage of it varies nothing.")
     rng = np.random.default_rng(seed)
     out = np.empty((n, len(variations)))
     for j, v in enumerate(variations):
-        out[:, j] = getattr(nominal, v.name) * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
+        out[:, j] = nominal.flat_values()[v.name] * (1.0 + v.fraction * rng.uniform(-1.0, 1.0, n))
     return out
 
 
@@ -132,7 +142,7 @@ def draw_sets(nominal: ParamSet, variations: list[Variation], values: np.ndarray
     for i, row in enumerate(values):
         changes = {v.name: float(x) for v, x in zip(variations, row)}
         try:
-            p = nominal.replace(**changes)
+            p = nominal.replace_flat(changes)
             if plant == "mujoco":
                 side_inertia(p)
         except UserError as exc:
@@ -396,8 +406,14 @@ def run_sweep(sc: Scenario, controller: str, variations: list[Variation], n: int
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}.")
+    explicit = engine
     engine = resolve_engine(engine)
     nominal = paramsets.load(params or sc.params)
+    if nominal.fidelity == "rotor":
+        if explicit == "batch":
+            raise UserError(f"--engine batch runs the paper-fidelity model only, and '{nominal.name}' is a rotor-fidelity "
+                            f"set (the stand model); use --engine compiled or auto.")
+        engine = "compiled"   # single runs: the compiled loop on the MuJoCo stand twin, Python on the analytic one
     belief = paramsets.load(controller_params or sc.controller_params)
     duration = float(duration or sc.duration_s)
     values = draw_values(nominal, variations, n, seed)
@@ -449,6 +465,44 @@ def worst_draws(metrics: dict, k: int = 5) -> list[int]:
     return [int(i) for i in np.argsort(-score, kind="stable")[:k]]
 
 
+#: Why a draw fails, in the sweep's words: the one way both engines mark a run as failed.
+FAILURE_REASON = ("the commanded voltage or the state became non-finite, or MuJoCo found the state unstable "
+                  "and reset it")
+
+
+def check_some_ran(result: "SweepResult", sc: Scenario, params: str | None = None) -> None:
+    """Refuse a sweep in which every draw failed: there is nothing to summarize (``aero-twin sweep``
+    calls it before writing anything).
+
+    Raises
+    ------
+    UserError
+        Saying how many failed, why and from when.
+    """
+    m = result.metrics
+    n = int(m["failed"].size)
+    if not np.all(m["failed"] > 0):
+        return
+    t = m["fail_time_s"][np.isfinite(m["fail_time_s"])]
+    when = f", the first at t = {t.min():.4g} s" if t.size else ""
+    raise UserError(f"every one of the {n} draws failed ({FAILURE_REASON}{when}): a sweep with no run to "
+                    f"summarize is an error; try smaller --vary ranges or check the scenario with "
+                    f"'aero-twin run --scenario {sc.name} --params {params or sc.params}'.")
+
+
+def failures(metrics: dict) -> dict:
+    """How many draws failed, which, when, and why (the ``failures`` entry of ``summary.json``)."""
+    failed = np.flatnonzero(metrics["failed"] > 0)
+    out = {"count": int(failed.size), "draws": [int(i) for i in failed[:50]]}
+    if failed.size:
+        t = metrics["fail_time_s"][failed]
+        t = t[np.isfinite(t)]
+        out["reason"] = FAILURE_REASON
+        if t.size:
+            out["fail_time_s"] = {"min": float(t.min()), "median": float(np.median(t)), "max": float(t.max())}
+    return out
+
+
 def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, metrics, nominal_metrics, *,
                     n, seed, duration, executor, workers, wall) -> dict:
     """The content of ``summary.json`` (JSON-ready; angles in degrees, voltages in volts)."""
@@ -457,11 +511,12 @@ def summarize_sweep(sc, controller, plant, nominal, belief, variations, values, 
     return {
         "scenario": sc.name, "controller": controller, "plant": plant, "params": nominal.name,
         "controller_params": belief.name, "duration_s": duration, "n": int(n), "seed": int(seed),
-        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": getattr(nominal, v.name),
+        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "nominal": nominal.flat_values()[v.name],
                           "unit": UNITS[v.name], "min_drawn": float(values[:, j].min()),
                           "max_drawn": float(values[:, j].max())} for j, v in enumerate(variations)},
         "executor": executor, "workers": workers, "wall_time_s": wall,
         "failed": int(np.sum(metrics["failed"] > 0)),
+        "failures": failures(metrics),
         "nominal": {k: _json_float(nominal_metrics.get(k)) for k in figures},
         "statistics": {k: _stats(metrics[k]) for k in figures if k not in ("failed", "fail_time_s")},
         "worst_draws": [dict(draw=i, **{v.name: float(values[i, j]) for j, v in enumerate(variations)},

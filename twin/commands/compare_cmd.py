@@ -6,8 +6,8 @@ import argparse
 
 from twin.sim import scenarios
 from twin.commands.common import (CONTROLLER_CHOICES, WITH_POLICY, add_plant, add_policy_options, add_run_options,
-                                  add_scenario, check_duration, check_policy, command_line)
-from twin.sim.experiment import run_scenario
+                                  add_scenario, check_policy, clear_stale, command_line)
+from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
 from twin.present.progress import Progress
@@ -38,7 +38,6 @@ def main(args) -> int:
     from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
     from twin.present.report import error_table
     from twin.core.errors import UserError
-    check_duration(args.duration)
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in names if c not in WITH_POLICY]
     if bad or not names:
@@ -46,6 +45,7 @@ def main(args) -> int:
                         f"choose from {', '.join(WITH_POLICY)}.")
     check_policy(names, args)
     sc = scenarios.load(args.scenario)
+    check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
     bar = Progress(len(names), f"compare {sc.name} on {args.plant}", enabled=not args.quiet)
     results = {}
@@ -61,9 +61,12 @@ def main(args) -> int:
         bar.close()
     summaries = {n: r.summary for n, r in results.items()}
     write_summary(summaries, out / "summary.json")
-    comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
+    figs = comparison_figures({n: r.recording for n, r in results.items()}, out, f"{sc.name} ({args.plant})")
     table = error_table({sc.name: summaries})
     (out / "table.md").write_text(table + "\n")
     print(table)
     print(f"wrote figures, table.md and summary.json in {out}")
+    written = [out / "summary.json", out / "table.md", *figs.values()] \
+        + ([] if args.no_log else [out / f"{n}.mcap" for n in names])
+    clear_stale(out, written, ("summary.json", "table.md") + tuple(f"{c}.mcap" for c in WITH_POLICY))
     return 0

@@ -27,6 +27,9 @@ class Measurement:
         True angular acceleration, rad/s^2, where the plant knows it.
     disturbance : ndarray, shape (2,), or None
         Generalized disturbance torque applied over the last period, N m, where known.
+    rotor_speeds : ndarray, shape (2,), or None
+        True (main, tail) rotor shaft speeds relative to the beam, rad/s, on a plant that has rotor
+        dynamics (a rotor-fidelity parameter set); None elsewhere.
     """
 
     t: float
@@ -36,3 +39,4 @@ class Measurement:
     volts: np.ndarray | None = None
     accel: np.ndarray | None = None
     disturbance: np.ndarray | None = None
+    rotor_speeds: np.ndarray | None = None

@@ -143,7 +143,8 @@ def disturbance_torque(d: Disturbance, t: float, p: ParamSet, pitch, zeros: np.n
     """The generalized disturbance torque over the period starting at ``t`` (s), N m.
 
     An ``acceleration`` disturbance ``d`` becomes ``M(q) d`` with the analytic mass matrix
-    (:func:`twin.core.equations.inertia_bias`: ``diag(Jp + m l^2, Jy + m l^2 cos^2 theta)``), which
+    (:func:`twin.core.equations.inertia_bias`: ``diag(Jp + m l^2, Jy + m l^2 cos^2 theta)``; for a
+    rotor-fidelity set the stand model's ``diag(Jp + m (l^2 + h^2), Jy + m rho^2)``), which
     MuJoCo's own agrees with to round-off (models/README.md) and which needs no forward pass.
     ``pitch()`` gives the pitch now, rad (a float, or an array for a batch, whose ``p`` may hold
     per-rollout arrays); it is called only when needed. ``zeros`` is the torque when the disturbance
@@ -154,6 +155,11 @@ def disturbance_torque(d: Disturbance, t: float, p: ParamSet, pitch, zeros: np.n
     if d.kind == "torque":
         return np.broadcast_to(d.vector, zeros.shape).copy()
     theta = pitch()
+    if getattr(p, "fidelity", "ideal") == "rotor":
+        # the stand model's body (twin.core.rotor_equations): centre of mass h_cm below the pitch axis
+        th = float(theta)
+        rho = p.l_cm * math.cos(th) + p.h_cm * math.sin(th)
+        return np.array(((p.Jp + p.m * (p.l_cm ** 2 + p.h_cm ** 2)) * d.pitch, (p.Jy + p.m * rho * rho) * d.yaw))
     lane = lane_of(np.asarray(theta)[..., None])
     a1, b1, _, _ = inertia_bias(p, theta, 0.0, 0.0, lane)
     return lane.join(a1 * d.pitch, b1 * d.yaw)
@@ -223,6 +229,11 @@ class SimulatedPlant:
     def __init__(self, params: ParamSet, control_period: float = 1e-3, physics_dt: float | None = None,
                  disturbance: Disturbance | None = None, realism: Realism | None = None):
         physics_dt, n_substeps = check_periods(control_period, physics_dt)
+        if params.fidelity == "rotor" and realism is not None and realism.rotor_tau_s > 0.0:
+            raise UserError(
+                f"realism rotor_tau_s = {realism.rotor_tau_s:g} s would lag the voltage of parameter set "
+                f"'{params.name}', whose rotors already have their own dynamics (rotor fidelity); set it to 0."
+            )
         self.params = params
         self.control_period = float(control_period)
         self.physics_dt = physics_dt
@@ -258,7 +269,8 @@ class SimulatedPlant:
         self._set_state(x0)
         angles, rates = self._sensors.reset(x0[:2], x0[2:])
         accel = self._accel() if self.report_accel else None
-        return Measurement(0.0, angles, rates, x0.copy(), self._volts.copy(), accel, self._tau.copy())
+        return Measurement(0.0, angles, rates, x0.copy(), self._volts.copy(), accel, self._tau.copy(),
+                           self._rotor_speeds())
 
     def step(self, volts) -> Measurement:
         # The two voltages are checked and clamped as floats: numpy's per-call overhead on 2-vectors
@@ -275,7 +287,8 @@ class SimulatedPlant:
         self._tau = tau
         x = self._state()
         angles, rates = self._sensors.measure(x[:2], x[2:])
-        return Measurement(self.t, angles, rates, x, applied.copy(), self._accel() if self.report_accel else None, tau)
+        return Measurement(self.t, angles, rates, x, applied.copy(), self._accel() if self.report_accel else None, tau,
+                           self._rotor_speeds())
 
     def close(self) -> None:
         pass
@@ -331,4 +344,8 @@ class SimulatedPlant:
 
     def _accel(self) -> np.ndarray | None:
         """True angular acceleration at the current state under the last inputs, rad/s^2."""
+        return None
+
+    def _rotor_speeds(self) -> np.ndarray | None:
+        """True (main, tail) rotor speeds, rad/s, on a plant with rotor dynamics; None otherwise."""
         return None

@@ -38,6 +38,10 @@ As in :class:`twin.plants.mujoco_plant.MujocoPlant`:
   (the learning law with ``accel_source = 'true'``), by ``Batch.forward`` (``mj_forward`` in each
   rollout, under the inputs of the step just made).
 
+Parameter sets of rotor fidelity (the stand model, docs/stand-model.md) are refused with one sentence: the
+batch runs the paper-equivalent model only (the stand twin needs the air forces set between physics steps,
+which ``mujoco.batch`` does not call back for); sweeps run such sets as single runs.
+
 Sensors: the realism of a batch is shared by its rollouts (one noise seed, so every rollout sees the
 noise sequence its single run would see). A rollout whose voltages or state stop being finite, whose
 MuJoCo warning counters rise (MuJoCo then resets it to the model's defaults, where the single plant
@@ -148,6 +152,12 @@ class _BatchPlant:
                  disturbance: Disturbance | None = None, realism: Realism | None = None, threads: int = 1):
         if len(param_sets) < 1:
             raise ValueError("a batch needs at least one parameter set")
+        stand = [p.name for p in param_sets if p.fidelity == "rotor"]
+        if stand:
+            raise UserError(
+                f"the batch engine runs the paper-fidelity model only, and parameter set '{stand[0]}' is of rotor "
+                f"fidelity (the stand model); run it as single runs (aero-twin run, or sweep --engine compiled)."
+            )
         physics_dt, n_substeps = check_periods(control_period, physics_dt)
         self.param_sets = list(param_sets)
         self.n = len(self.param_sets)

@@ -60,9 +60,20 @@ N_BASE = len(BASE)
 V_CMD = slice(INDEX["v_cmd_p"], INDEX["v_cmd_y"] + 1)
 
 
-def channels(controller) -> list[str]:
-    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``."""
-    return list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()]
+#: Channels a run on a plant with rotor dynamics (a rotor-fidelity set) records after the internals.
+ROTOR = (
+    Channel("rotor.omega_main", "rad/s", "true main-rotor speed relative to the beam (Measurement.rotor_speeds)"),
+    Channel("rotor.omega_tail", "rad/s", "true tail-rotor speed relative to the beam"),
+)
+ROTOR_CHANNELS: tuple[str, ...] = tuple(c.name for c in ROTOR)
+
+
+def channels(controller, rotors: bool = False) -> list[str]:
+    """All channel names of a run with ``controller``: the base ones, then ``ctrl.<internal>``, then
+    :data:`ROTOR_CHANNELS` when the plant reports rotor speeds (``rotors``; the compiled loop writes
+    them into the row's last two columns)."""
+    return (list(BASE_CHANNELS) + ["ctrl." + k for k in controller.internals()]
+            + (list(ROTOR_CHANNELS) if rotors else []))
 
 
 def base_row(t, state, angles, rates, ref, err, v_cmd, applied, dist) -> list:

@@ -33,14 +33,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
-from twin.io.mavlink.links import Channel, wait
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
 SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-SPIN_S = 0.0003   # lockstep: busy-poll this long for the reply before sleeping in select
 
 
 class VehicleStopped(UserError):
@@ -91,10 +90,14 @@ class RemotePlant:
         A vehicle silent this long during a run has stopped answering.
     log : callable, optional
         ``log(level, text)`` for the vehicle's STATUSTEXT and the link's events.
+    trace_phases : bool
+        Lockstep: keep per-step timestamps of :data:`~twin.io.mavlink.stats.CONTROLLER_PHASES` in
+        :attr:`phases` (the benchmark's breakdown of a step).
     """
 
     def __init__(self, channel: Channel, *, tunables: ParamTable | None = None, connect_timeout_s: float = 5.0,
-                 resend_s: float = 0.02, give_up_s: float = 2.0, log=None, clock=time.monotonic):
+                 resend_s: float = 0.02, give_up_s: float = 2.0, log=None, clock=time.monotonic,
+                 trace_phases: bool = False):
         self.channel = channel
         self.clock = clock
         self.log = log or (lambda level, text: None)
@@ -104,6 +107,12 @@ class RemotePlant:
         self.vehicle = P.VEHICLE_ID
         self.server = ParamServer(tunables or ParamTable([]), self.own, self._send, self._notify)
         self.stats = LinkStats()
+        #: Rows of ``(step, *CONTROLLER_PHASES)`` (``time.monotonic_ns()``) when tracing, else None.
+        self.phases: list | None = [] if trace_phases else None
+        self._meas_rx: dict[int, int] = {}
+        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
+        if trace_phases and hasattr(channel.link, "stamp_rx"):
+            channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}
         self.vehicle_armed = False
         self.vehicle_failsafe = False
@@ -152,7 +161,10 @@ class RemotePlant:
 
     def poll(self) -> None:
         """Handle what has arrived: measurements are kept, parameters served, events logged."""
-        for frame in self.channel.receive():
+        # Lockstep: one datagram a poll (every loop here waits again first, and a lockstep vehicle
+        # sends only when stepped, so there is no backlog to drain); otherwise (connecting, the
+        # realtime stream of two datagrams a tick) everything waiting.
+        for frame in self.channel.receive(1 if self.mode == "lockstep" else MAX_READS_PER_CALL):
             if self.server.handle(frame):
                 continue
             if (frame.sysid, frame.compid) != self.vehicle:
@@ -174,6 +186,8 @@ class RemotePlant:
         self._meas[step] = (m, flags, stamp, self.clock())
         if stamp >= self._max_stamp:
             self.newest = (m, self._meas[step][3])
+        if self.phases is not None:
+            self._meas_rx[step] = self.channel.link.rx_ns
         if len(self._meas) > 64:
             for k in sorted(self._meas)[:-32]:
                 del self._meas[k]
@@ -211,7 +225,7 @@ class RemotePlant:
         start = self.clock()
         next_resend = start + self.resend_s
         if first_wait:
-            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+            wait([self.channel], min(self.resend_s, 0.05), self._spin)
         while True:
             self.poll()
             r = done()
@@ -224,7 +238,7 @@ class RemotePlant:
             if resend is not None and now >= next_resend:
                 resend()
                 next_resend = now + self.resend_s
-            wait([self.channel], min(self.resend_s, 0.05), SPIN_S)
+            wait([self.channel], min(self.resend_s, 0.05), self._spin)
 
     # -- connecting and parameters -------------------------------------------------------------------
     def _connect(self, timeout_s: float) -> None:
@@ -363,15 +377,28 @@ class RemotePlant:
         if self._last is None:
             raise RuntimeError("RemotePlant.step called before reset")
         m_prev, stamp, arrival = self._last
+        trace = self.phases
+        if trace is not None:
+            called = time.monotonic_ns()
         cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
         sent = self.clock()
         self.stats.compute_s.append(sent - arrival)
-        self._send(cmd)
         want = self._k + 1
+        if trace is None:
+            self._send(cmd)
+        else:
+            buf = self.channel.pack(cmd)
+            encoded = time.monotonic_ns()
+            self.channel.write(buf)
+            written = time.monotonic_ns()
         if self.mode == "lockstep":
             got = self._await(lambda: self._meas.get(want), self.give_up_s, f"measurement of step {want}",
                               resend=self._resender(cmd), first_wait=True)
             self.stats.round_trip_s.append(self.clock() - sent)
+            if trace is not None:
+                trace.append((want, called, encoded, written, self._meas_rx.pop(want, 0), time.monotonic_ns()))
+                if len(self._meas_rx) > 64:
+                    self._meas_rx.clear()
         else:
             got = self._realtime_wait(want, arrival)
         m, flags, new_stamp, new_arrival = got

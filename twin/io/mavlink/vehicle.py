@@ -40,10 +40,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.frames import Frame
-from twin.io.mavlink.links import Channel, wait, wait_until
+from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
-from twin.io.mavlink.settings import vehicle_table
+from twin.io.mavlink.settings import identity_log_meta, vehicle_table
 from twin.io.mavlink.stats import LOG_CHANNELS, MAX_SAMPLES, TickTrace, VehicleStats
 from twin.io.mavlink.watchdog import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S, CommandWatchdog,
                                    HeartbeatMonitor)
@@ -51,7 +51,7 @@ from twin.plants.base import Disturbance
 from twin.plants.sensors import Realism
 
 MODES = ("lockstep", "realtime")
-#: Seconds of busy polling before a tick (realtime) or while awaiting a command (lockstep).
+#: Seconds of busy polling before a tick (realtime; lockstep waits: :class:`~twin.io.mavlink.links.SpinPolicy`).
 SPIN_S = 0.0002
 #: Limit on STATUSTEXT about rejected commands: one per this many seconds.
 REJECT_TEXT_INTERVAL_S = 1.0
@@ -82,6 +82,9 @@ class Vehicle:
     command_timeout_s, heartbeat_timeout_s : float
     trace : bool
         Keep a :class:`TickTrace` per realtime tick (for tests).
+    trace_phases : bool
+        Lockstep: keep per-step timestamps of :data:`~twin.io.mavlink.stats.VEHICLE_PHASES` in
+        ``stats.phases`` (the benchmark's breakdown of a step; about 0.3 us a step).
     clock : callable
         Monotonic clock, s.
     log : callable, optional
@@ -94,6 +97,7 @@ class Vehicle:
                  simulated: bool = True, disturbance: Disturbance | None = None, realism: Realism | None = None,
                  command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S,
                  heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S, trace: bool = False,
+                 trace_phases: bool = False,
                  clock: Callable[[], float] = time.monotonic, log: Callable | None = None, recorder=None):
         if mode not in MODES:
             raise UserError(f"vehicle mode must be one of {', '.join(MODES)}, got '{mode}'.")
@@ -123,6 +127,12 @@ class Vehicle:
         self.gcs_rate_hz = 1.0 / self.control_period
         self.stats = VehicleStats()
         self.trace: list[TickTrace] | None = [] if trace else None
+        if trace_phases:
+            self.stats.phases = []
+            if hasattr(control.link, "stamp_rx"):
+                control.link.stamp_rx = True
+        self._phase_head = None      # (step, received, decoded) of the step being traced
+        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
@@ -213,26 +223,39 @@ class Vehicle:
         return (P.FLAG_ARMED if self.armed else 0) | (P.FLAG_FAILSAFE if self.failsafe else 0)
 
     def _publish(self) -> None:
-        """The current measurement on the control link (every step) and the ground stations (at GCS_RATE).
+        """The current measurement on the control link (every step), the telemetry on every link at GCS_RATE.
 
-        AERO_MEAS, which the controller is waiting for, goes out alone and first; ATTITUDE and
-        ACTUATOR_OUTPUT_STATUS follow in a second datagram while the controller computes (faster
-        lockstep than one datagram with all three: docs/mavlink.md §8).
+        AERO_MEAS, which the controller is waiting for, goes out alone and first. ATTITUDE and
+        ACTUATOR_OUTPUT_STATUS, the standard view of the same sample, follow in a second datagram
+        at GCS_RATE (wall clock; by default the control rate, so every tick in realtime) on every
+        link, the control link included: ``fly`` reads AERO_MEAS only, and in lockstep, many times
+        faster than real time, telemetry every step would cost both processes a datagram a step
+        for a rate no ground station shows.
         """
         m = self.measurement
         stamp = self.stamp
         now = self.clock()
-        self.control.send(P.measurement_message(self.step_index, m, stamp, self._flags()))
-        att = P.attitude_message(self._time_boot_ms(), m)
-        act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
-        self.control.send(att, act)
-        self._sent_at[stamp] = now
-        if len(self._sent_at) > STAMP_MEMORY:
-            self._sent_at.popitem(last=False)
-        if self.gcs and (self.gcs_rate_hz <= 0 or now - self._last_gcs_telemetry >= 0.999 / self.gcs_rate_hz):
+        head = self._phase_head
+        if head is None:
+            self.control.send(P.measurement_message(self.step_index, m, stamp, self._flags()))
+        else:
+            buf = self.control.pack(P.measurement_message(self.step_index, m, stamp, self._flags()))
+            encoded = time.monotonic_ns()
+            self.control.write(buf)
+            sent = time.monotonic_ns()
+        if self.mode == "realtime":
+            self._sent_at[stamp] = now          # to pair the answering command with it (latency)
+            if len(self._sent_at) > STAMP_MEMORY:
+                self._sent_at.popitem(last=False)
+        if self.gcs_rate_hz <= 0 or now - self._last_gcs_telemetry >= 0.999 / self.gcs_rate_hz:
             self._last_gcs_telemetry = now
-            for ch in self.gcs:
+            att = P.attitude_message(self._time_boot_ms(), m)
+            act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
+            for ch in self.channels:
                 ch.send(att, act)
+        if head is not None:
+            self._phase_head = None
+            self.stats.phases.append((*head, encoded, sent, time.monotonic_ns()))
 
     # -- state changes -----------------------------------------------------------------------------
     def _reset_plant(self, x0, rebuild: bool = True) -> None:
@@ -289,6 +312,8 @@ class Vehicle:
 
     def _advance(self) -> None:
         self.measurement = self.plant.step(self.applied_volts())
+        if self._phase_head is not None:
+            self._phase_head += (time.monotonic_ns(),)
         self.step_index += 1
         self.stats.steps += 1
         self._new_stamp()
@@ -324,6 +349,8 @@ class Vehicle:
             self.heartbeat.watch(who, now)    # whoever commands the rotors must keep its heartbeat up
         if self.mode == "lockstep":
             if stamp == self.stamp:
+                if self.stats.phases is not None:
+                    self._phase_head = (self.step_index + 1, getattr(ch.link, "rx_ns", 0), time.monotonic_ns())
                 self.stats.commands += 1
                 self._u = u
                 self.controller_id = who
@@ -476,11 +503,14 @@ class Vehicle:
         if h is not None:
             h(ch, frame)
 
-    def poll(self) -> int:
-        """Handle everything that has arrived on any link; returns how many frames."""
+    def poll(self, channels=None) -> int:
+        """Handle what has arrived on ``channels`` (default: every link); returns how many frames."""
         n = 0
-        for ch in self.channels:
-            for frame in ch.receive():
+        # Lockstep: one datagram a link a poll (the loop waits again first; trying for a second one
+        # costs a failing system call a step); realtime: everything waiting, between ticks.
+        limit = 1 if self.mode == "lockstep" else MAX_READS_PER_CALL
+        for ch in self.channels if channels is None else channels:
+            for frame in ch.receive(limit):
                 self._dispatch(ch, frame)
                 n += 1
         return n
@@ -537,11 +567,12 @@ class Vehicle:
         """
         self._running = True
         start = self.clock()
+        cpu0 = time.process_time()
         end = math.inf if duration_s is None else start + duration_s
         if self.recorder is not None:
             self.recorder.begin(list(LOG_CHANNELS), {
                 "source": "aero-twin vehicle", "vehicle_mode": self.mode, "control_rate_hz": 1.0 / self.control_period,
-                "simulated": self.simulated, "v_max": self.volt_max})
+                "simulated": self.simulated, "v_max": self.volt_max, **identity_log_meta(self)})
         self._next_tick = start + self.control_period
         self.notify(mavlink.MAV_SEVERITY_INFO,
                     f"aero-twin {self.mode} {1.0 / self.control_period:g} Hz disarmed")
@@ -554,12 +585,14 @@ class Vehicle:
                     self._realtime_cycle()
         finally:
             self._shutdown()
+            self.stats.cpu_s = time.process_time() - cpu0
         return self.stats
 
     def _lockstep_cycle(self) -> None:
-        if wait(self.channels, 0.05, SPIN_S):
+        ready = []
+        if wait(self.channels, 0.05, self._spin, ready):
             t0 = self.clock()
-            self.poll()
+            self.poll(ready)         # the links with something to read, not every ground-station socket
             self._busy_s += self.clock() - t0
         self._housekeeping(self.clock())
 
