@@ -7,6 +7,7 @@ import argparse
 from twin.core import params
 
 from twin.sim import scenarios
+from twin.core.errors import UserError
 from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
