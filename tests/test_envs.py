@@ -213,17 +213,10 @@ def test_same_step_autoreset_puts_the_final_observation_in_info():
 
 
 # -- the stand: a vehicle subprocess on 127.0.0.1 --------------------------------------------------
-def free_port() -> int:
-    import socket
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @contextlib.contextmanager
 def vehicle(mode="lockstep", backend="twin"):
+    """``aero-twin vehicle`` in ``mode`` as a subprocess (test_mavlink_fly's lockstep_vehicle, for either mode)."""
+    from test_mavlink_fly import free_port
     port = free_port()
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", "paper",
            "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet", "--no-log"]
@@ -298,6 +291,7 @@ def test_a_realtime_vehicle_stops_an_agent_slower_than_its_watchdog():
 
 
 def test_reset_on_the_real_stand_waits_for_rest_at_0_volts():
+    from test_mavlink_fly import free_port
     port = free_port()
     proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "stand_fake_vehicle.py"), str(port), "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
