@@ -36,6 +36,10 @@ def test_bench_quick_writes_every_key(tmp_path, capsys):
     assert doc["details"]["peer"]["max_abs_state_diff"] < 1e-9
     stand = doc["details"]["stand_single_run"]
     assert stand["fidelity"] == "rotor" and stand["completed"]  # the figure is the stand twin's
+    # the Gymnasium environments (the rl extra, which the test extra includes)
+    assert set(doc["env_steps_per_s"]) == {"1", "100", "1000"} and all(map(_figure, doc["env_steps_per_s"].values()))
+    assert _figure(doc["vector_env_efficiency"]) and _figure(doc["single_env_steps_per_s"])
+    assert doc["details"]["gym"]["control_rate_hz"] == 100.0
     assert set(doc["targets"]) == set(TARGETS) and doc["machine"]["nproc"] >= 1
     if doc["foxglove_realtime_p99_latency_ms"] is not None:      # the client got the vehicle's 1-kHz steps
         assert doc["details"]["mavlink"]["realtime_latency_foxglove"]["foxglove_state_hz"] > 100

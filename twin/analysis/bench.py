@@ -49,6 +49,9 @@ the JSON (:func:`run_bench`), with the issue's targets:
     received is in the details).
 ``render_fps`` (>= 60)
     From :func:`twin.present.render.measure_render_fps` (640x480, the fast quality, H.264 encoding included).
+``env_steps_per_s[n]``, ``single_env_steps_per_s``, ``vector_env_efficiency`` (>= 0.7)
+    The Gymnasium environments' stepping (:mod:`twin.envs.throughput`, handed in by ``aero-twin
+    bench`` as an extra measurement, since the environments are a front end above this layer).
 
 A figure that cannot be measured here is ``null`` with the reason in ``unavailable``.
 """
@@ -78,9 +81,10 @@ TARGETS = {
     "mavlink_realtime_p99_latency_ms": ("<=", 2.0), "foxglove_realtime_p99_latency_ms": ("<=", 2.0),
     "render_fps": (">=", 60.0),
     "mavlink_bridge_over_floor": ("<=", 3.0),
+    "vector_env_efficiency": (">=", 0.7),
 }
 #: The parts of the benchmark, for ``run_bench(only=...)`` (``aero-twin bench --only``).
-SECTIONS = ("single", "peer", "batch", "controllers", "mavlink", "render")
+SECTIONS = ("single", "peer", "batch", "controllers", "mavlink", "render", "gym")
 
 
 def machine() -> dict:
@@ -443,11 +447,15 @@ def render(seconds: float) -> tuple[float | None, dict, str | None]:
 
 
 # -- the whole benchmark -----------------------------------------------------------------------------
-def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, only=None) -> dict:
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None, only=None, extras=()) -> dict:
     """Measure every figure; ``quick`` shortens each (a smoke run: the figures are then rough).
 
     ``only``: a sequence of :data:`SECTIONS` to measure (default: all); the others are left out of
     the document.
+
+    ``extras``: ``(section, measure)`` pairs of measurements from layers above this one (``gym``: the
+    Gymnasium environments); ``measure(quick, say)`` returns figures (with their raw times under
+    ``details``), or raises ImportError when what it measures is not installed (the figures are then null).
 
     Returns
     -------
@@ -519,6 +527,17 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         if reason:
             unavailable["render_fps"] = reason
 
+    for name, measure_extra in extras:
+        if name not in want:
+            continue
+        try:
+            figures = dict(measure_extra(quick, say))
+        except ImportError as exc:
+            unavailable[name] = f"not installed here ({exc})"
+            continue
+        details[name] = figures.pop("details", {})
+        out.update(figures)
+
     out["targets"] = {k: f"{op} {v:g}" for k, (op, v) in TARGETS.items()}
     out["met"] = {k: _met(out.get(k), op, v) for k, (op, v) in TARGETS.items() if k in out}
     out["unavailable"] = unavailable
@@ -553,6 +572,13 @@ def table(doc: dict) -> str:
                 "render_fps"):
         if key in doc:
             rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
+    for n, v in doc.get("env_steps_per_s", {}).items():
+        rows.append((f"env_steps_per_s[{n}]", fmt(v), "", ""))
+    if "single_env_steps_per_s" in doc:
+        rows.append(("single_env_steps_per_s", fmt(doc["single_env_steps_per_s"]), "", ""))
+    if "vector_env_efficiency" in doc or "gym" in doc.get("unavailable", {}):
+        key = "vector_env_efficiency"
+        rows.append((key, fmt(doc.get(key)), doc["targets"].get(key, ""), _mark(doc["met"].get(key))))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(w[i]) for i in range(4)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w[i] for i in range(3)))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario, clear_stale,
-                                  command_line)
+from twin.commands.common import (CONTROLLER_CHOICES, WITH_POLICY, add_plant, add_policy_options, add_run_options,
+                                  add_scenario, check_policy, clear_stale, command_line)
 from twin.sim.experiment import check_run, run_scenario
 from twin.core.outputs import out_dir
 from twin.io.log import mcap_log
@@ -27,7 +27,9 @@ def register(sub) -> None:
     add_plant(p)
     add_run_options(p)
     p.add_argument("--controllers", default=",".join(CONTROLLER_CHOICES), metavar="LIST",
-                   help="comma-separated controllers to compare (default: %(default)s)")
+                   help="comma-separated controllers to compare, 'policy' among them with --policy "
+                        "(default: %(default)s)")
+    add_policy_options(p)
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default: %(default)s)")
     from twin.commands.live_options import add_live_options
     add_live_options(p)
@@ -39,10 +41,11 @@ def main(args) -> int:
     from twin.present.report import error_table
     from twin.core.errors import UserError
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    bad = [c for c in names if c not in CONTROLLER_CHOICES]
+    bad = [c for c in names if c not in WITH_POLICY]
     if bad or not names:
         raise UserError(f"--controllers: unknown controller(s) {', '.join(bad) or '(none given)'}; "
-                        f"choose from {', '.join(CONTROLLER_CHOICES)}.")
+                        f"choose from {', '.join(WITH_POLICY)}.")
+    check_policy(names, args)
     from twin.commands.live_options import LiveSession
     sc = scenarios.load(args.scenario)
     check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
@@ -65,6 +68,7 @@ def _compare(args, sc, names, out, live, comparison_figures, error_table) -> Non
                 sc, name, args.plant, params=args.params, controller_params=args.controller_params,
                 duration=args.duration, seed=args.seed, realistic=True if args.realistic_sensors else None,
                 progress=lambda f, i=i, name=name: bar.update(i + f, name), engine=args.engine,
+                policy=args.policy, policy_rate_hz=args.policy_rate,
                 make_recorders=live.make_recorders(None if args.no_log else
                                                    mcap_log(out / f"{name}.mcap", command_line())))
     finally:
@@ -78,4 +82,4 @@ def _compare(args, sc, names, out, live, comparison_figures, error_table) -> Non
     print(f"wrote figures, table.md and summary.json in {out}", flush=True)
     written = [out / "summary.json", out / "table.md", *figs.values()] \
         + ([] if args.no_log else [out / f"{n}.mcap" for n in names])
-    clear_stale(out, written, ("summary.json", "table.md") + tuple(f"{c}.mcap" for c in CONTROLLER_CHOICES))
+    clear_stale(out, written, ("summary.json", "table.md") + tuple(f"{c}.mcap" for c in WITH_POLICY))

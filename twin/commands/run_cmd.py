@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from twin.sim import scenarios
-from twin.commands.common import (CONTROLLER_CHOICES, add_plant, add_run_options, add_scenario,
-                                  add_video_option, clear_stale, command_line, write_video)
+from twin.commands.common import (WITH_POLICY, add_plant, add_policy_options, add_run_options, add_scenario,
+                                  add_video_option, check_policy, clear_stale, command_line, write_video)
 from twin.sim.experiment import check_run, run_scenario
 from twin.commands.live_options import LiveSession, add_live_options
 from twin.core.outputs import out_dir
@@ -33,10 +33,13 @@ def register(sub) -> None:
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
                "  aero-twin run --scenario my-scenario.toml --params my-params.toml --controller-params estimated --out out/mine\n"
                "  aero-twin run --scenario case1 --live 8765      watch it in Foxglove at ws://127.0.0.1:8765",
+               "  aero-twin run --scenario case1 --controller policy --policy mymod:act --out out/policy",
     )
     add_scenario(p)
-    p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
-                   help="the paper's simple learning controller, or the PID / LQR baselines (default: %(default)s)")
+    p.add_argument("--controller", default="learning", choices=WITH_POLICY,
+                   help="the paper's simple learning controller, the PID / LQR baselines, or a learned policy "
+                        "(--policy) (default: %(default)s)")
+    add_policy_options(p)
     add_plant(p)
     add_run_options(p)
     add_video_option(p, "the run")
@@ -47,6 +50,7 @@ def register(sub) -> None:
 
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    check_policy([args.controller], args)
     sc = scenarios.load(args.scenario)
     check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration)
     out = out_dir(args.out)
@@ -65,7 +69,7 @@ def _run(args, sc, out, live, paper_figures) -> None:
         res = run_scenario(sc, args.controller, args.plant, params=args.params,
                            controller_params=args.controller_params, duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, progress=bar.update,
-                           engine=args.engine,
+                           engine=args.engine, policy=args.policy, policy_rate_hz=args.policy_rate,
                            make_recorders=live.make_recorders(None if args.no_log else
                                                               mcap_log(out / "run.mcap", command_line())))
     finally:

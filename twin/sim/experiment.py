@@ -33,9 +33,21 @@ class RunResult:
     summary: dict
 
 
-def controller_for(sc: Scenario, name: str, belief, control_period: float):
-    """The controller ``name`` configured as the scenario says (with its known excitation added, if any)."""
-    controller = make_controller(name, belief, control_period, sc.config_for(name))
+def controller_for(sc: Scenario, name: str, belief, control_period: float, policy=None,
+                   policy_rate_hz: float | None = None):
+    """The controller ``name`` configured as the scenario says (with its known excitation added, if any).
+
+    ``policy`` (``module:function`` or a callable) and ``policy_rate_hz`` make the ``policy`` controller
+    (:class:`controllers.policy.PolicyController`): a learned policy, not a registered law, so no
+    scenario table configures it.
+    """
+    if name == "policy":
+        if policy is None:
+            raise UserError("the policy controller needs a policy: --policy MODULE:FUNCTION (e.g. --policy mymod:act).")
+        from controllers.policy import PolicyController
+        controller = PolicyController(policy, belief, control_period, policy_rate_hz=policy_rate_hz)
+    else:
+        controller = make_controller(name, belief, control_period, sc.config_for(name))
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")
@@ -165,13 +177,14 @@ def check_run(sc: Scenario, *, params: str | None = None, controller_params: str
 def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco", *,
                  params: str | None = None, controller_params: str | None = None,
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
-                 recorders=(), progress=None, make_recorders=None, engine: str = "auto") -> RunResult:
+                 recorders=(), progress=None, make_recorders=None, engine: str = "auto", policy=None,
+                 policy_rate_hz: float | None = None) -> RunResult:
     """Run one controller on one plant through a scenario.
 
     Parameters
     ----------
     sc : Scenario
-    controller_name : {'learning', 'pid', 'lqr'}
+    controller_name : {'learning', 'pid', 'lqr', 'policy'}
     plant_kind : {'mujoco', 'analytic'}
     params, controller_params : str, optional
         Override the scenario's true and believed parameter sets (name or TOML path).
@@ -190,13 +203,15 @@ def run_scenario(sc: Scenario, controller_name: str, plant_kind: str = "mujoco",
         ``progress(fraction)``.
     engine : {'auto', 'compiled', 'python'}
         Who runs the steps (:func:`twin.sim.loop.run_loop`).
+    policy, policy_rate_hz : optional
+        The learned policy of the ``policy`` controller (``module:function`` or a callable) and its rate.
     """
     checked = check_run(sc, params=params, controller_params=controller_params, duration=duration)
     true_params, belief = checked.true_params, checked.belief
     realism = effective_realism(sc, realistic, seed)
     plant = make_plant(plant_kind, true_params, control_period=sc.control_period,
                        disturbance=sc.disturbance, realism=realism)
-    controller = controller_for(sc, controller_name, belief, sc.control_period)
+    controller = controller_for(sc, controller_name, belief, sc.control_period, policy, policy_rate_hz)
     meta = run_meta(sc, controller, plant_kind, true_params, belief)
     meta["realism"] = realism_meta(realism)
     extra = list(recorders) + (list(make_recorders(true_params)) if make_recorders else [])
