@@ -7,11 +7,14 @@ import argparse
 from twin.core import params
 
 from twin.sim import scenarios
+from twin.core.errors import UserError
 from controllers.registry import NAMES as CONTROLLER_NAMES
 from twin.plants.registry import KINDS as PLANT_KINDS
 
 #: ``--controller`` choices: the registered controllers.
 CONTROLLER_CHOICES = CONTROLLER_NAMES
+#: What --controller takes in run, compare and fly: the registered laws or a learned policy (--policy names it).
+WITH_POLICY = CONTROLLER_CHOICES + ("policy",)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -113,3 +116,23 @@ def write_video(recording, path, quiet: bool = False):
     finally:
         for bar in bars:
             bar.close()
+
+
+def add_policy_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", default=None, metavar="MODULE:FUNCTION",
+                   help="with --controller policy: a callable obs -> action in [-1, 1]^2, e.g. mymod:act (a module "
+                        "importable from here) or path/to/file.py:act; the observation is the Gymnasium "
+                        "environment's (docs/gym.md)")
+    p.add_argument("--policy-rate", type=float, default=None, metavar="HZ",
+                   help="how often the policy is evaluated, its action held in between (default: the callable's "
+                        "control_rate_hz attribute, else every control period)")
+
+
+def check_policy(controllers, args) -> None:
+    """--policy goes with the policy controller, and the policy controller with --policy."""
+    wants = "policy" in controllers
+    if wants and not args.policy:
+        raise UserError("--controller policy needs --policy MODULE:FUNCTION (e.g. --policy mymod:act).")
+    if args.policy and not wants:
+        raise UserError(f"--policy {args.policy} is for --controller policy (the controller is "
+                        f"{', '.join(controllers)}).")

@@ -7,7 +7,8 @@ import signal
 import sys
 
 from twin.sim import scenarios
-from twin.commands.common import CONTROLLER_CHOICES, add_scenario, clear_stale, seed
+from twin.commands.common import (WITH_POLICY, add_policy_options, add_scenario, check_policy, clear_stale,
+                                  seed)
 from twin.core.outputs import out_dir
 from twin.sim.experiment import check_run
 from twin.io.mavlink.fly import fly_scenario
@@ -38,8 +39,10 @@ def register(sub) -> None:
     p.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL",
                    help="the vehicle's control link (default: %(default)s)")
     add_scenario(p)
-    p.add_argument("--controller", default="learning", choices=CONTROLLER_CHOICES,
-                   help="the paper's simple learning controller, or the PID / LQR baselines (default: %(default)s)")
+    p.add_argument("--controller", default="learning", choices=WITH_POLICY,
+                   help="the paper's simple learning controller, the PID / LQR baselines, or a learned policy "
+                        "(--policy) (default: %(default)s)")
+    add_policy_options(p)
     p.add_argument("--controller-params", default=None, metavar="NAME|FILE",
                    help="the parameters the controller believes (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
@@ -71,6 +74,7 @@ def _recorders(args, out):
 
 def main(args) -> int:
     from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
+    check_policy([args.controller], args)
     sc = scenarios.load(args.scenario)
     check_run(sc, controller_params=args.controller_params, duration=args.duration)
     key = load_key(args.signing_key) if args.signing_key else None
@@ -106,7 +110,8 @@ def _fly(args, sc, key, out, live, mailbox, bridge, paper_figures) -> int:
                            duration=args.duration, seed=args.seed,
                            realistic=True if args.realistic_sensors else None, key=key,
                            recorders=_recorders(args, out) + live.recorders(mailbox), progress=bar.update, log=log,
-                           accept_vehicle_params=args.accept_vehicle_params,
+                           accept_vehicle_params=args.accept_vehicle_params, policy=args.policy,
+                           policy_rate_hz=args.policy_rate,
                            on_plant=(lambda plant: bridge.bind(plant.server)) if bridge is not None else None)
     except VehicleStopped as exc:
         res = getattr(exc, "result", None)

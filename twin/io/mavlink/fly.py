@@ -121,7 +121,8 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
                  duration: float | None = None, seed: int | None = None, realistic: bool | None = None,
                  key: bytes | None = None, recorders=(), progress=None, log=None,
                  connect_timeout_s: float = 5.0, accept_vehicle_params: bool = False,
-                 trace_phases: bool = False, on_plant=None) -> FlyResult:
+                 trace_phases: bool = False, on_plant=None, policy=None,
+                 policy_rate_hz: float | None = None) -> FlyResult:
     """Fly ``sc`` with ``controller_name`` on the vehicle at ``connect``; arm, run, disarm.
 
     The vehicle says what it is (:func:`twin.io.mavlink.settings.read_identity`): the record names the
@@ -148,7 +149,7 @@ def fly_scenario(sc: Scenario, controller_name: str, connect: str, *, controller
     log = log or (lambda level, text: None)
     belief = paramsets.load(controller_params or sc.controller_params)
     wanted = paramsets.load(sc.params)
-    controller = controller_for(sc, controller_name, belief, sc.control_period)
+    controller = controller_for(sc, controller_name, belief, sc.control_period, policy, policy_rate_hz)
     channel = open_channel(connect, "control", *P.CONTROLLER_ID, key=key, skip_ids=SKIP_IDS)
     try:
         plant = RemotePlant(channel, tunables=controller_table(controller), log=log,
