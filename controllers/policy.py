@@ -23,6 +23,7 @@ import importlib
 import importlib.util
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -31,6 +32,7 @@ import numpy as np
 from controllers.observation import INTEGRAL_LIMIT, Observer
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.tomlfiles import check_flag, check_number, table, text
 
 
 def load_policy(spec: str) -> Callable:
@@ -72,6 +74,72 @@ def load_policy(spec: str) -> Callable:
     if not callable(fn):
         raise UserError(f"--policy {spec!r}: {where}.{attr} is not callable.")
     return fn
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Which learned policy the ``policy`` controller runs (a scenario's ``[policy]`` table).
+
+    Attributes
+    ----------
+    policy : str, callable or None
+        ``module:function`` or ``path/to/file.py:function`` (:func:`load_policy`), or the callable
+        itself (from Python); None until given (``--policy`` on the command line sets it).
+    rate_hz : float or None
+        How often the policy is evaluated, Hz (default: the callable's ``control_rate_hz``, else
+        every control period).
+    observe_true_state : bool or None
+        Append the true state to the observation (default: the callable's attribute, else False).
+    """
+
+    policy: str | Callable | None = None
+    rate_hz: float | None = None
+    observe_true_state: bool | None = None
+
+    def to_dict(self) -> dict:
+        """TOML-ready dict (fields left at None are left out)."""
+        named = self.policy if isinstance(self.policy, str) else None     # a callable has no TOML form
+        return {k: v for k, v in (("policy", named), ("rate_hz", self.rate_hz),
+                                  ("observe_true_state", self.observe_true_state)) if v is not None}
+
+    @classmethod
+    def from_dict(cls, doc: dict, where: str = "policy") -> "PolicyConfig":
+        """Build from a parsed TOML table; keys left out stay None.
+
+        Raises
+        ------
+        UserError
+            For an unknown key or a bad value, naming ``where.field``.
+        """
+        table(doc, where, ("policy", "rate_hz", "observe_true_state"), dotted=True)
+        rate = doc.get("rate_hz")
+        if rate is not None:
+            check_number(rate, f"{where}.rate_hz", "a positive number of Hz", positive=True)
+        true_state = doc.get("observe_true_state")
+        if true_state is not None:
+            check_flag(true_state, f"{where}.observe_true_state")
+        return cls(policy=text(doc, "policy", where, dotted=True), rate_hz=None if rate is None else float(rate),
+                   observe_true_state=true_state)
+
+
+def make_policy_controller(belief: ParamSet, control_period: float, config: PolicyConfig | None = None,
+                           n: int | None = None) -> "PolicyController":
+    """The registry's way to build it (:mod:`controllers.registry`): the policy ``config`` names.
+
+    Raises
+    ------
+    UserError
+        When no policy is named (``--policy`` or the scenario's ``[policy] policy``), or for ``n``
+        (a policy runs one rollout at a time; the vector environment batches it instead).
+    """
+    config = config or PolicyConfig()
+    if config.policy is None:
+        raise UserError("the policy controller needs a policy: --policy MODULE:FUNCTION (e.g. --policy mymod:act) "
+                        "or policy = \"MODULE:FUNCTION\" in the scenario's [policy] table.")
+    if n is not None:
+        raise UserError("the policy controller runs one rollout at a time, not in the batch engine.")
+    return PolicyController(config.policy, belief, control_period, policy_rate_hz=config.rate_hz,
+                            observe_true_state=config.observe_true_state)
 
 
 class PolicyController:

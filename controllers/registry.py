@@ -31,6 +31,12 @@ class ControllerEntry:
         engine. The compiled loop runs exactly this class (not a subclass) when ``kernel_code`` is set.
     kernel_code : int or None
         Its code in the compiled loop (``twin/sim/kernel/closed_loop.c``), None if it has no C.
+    factory : callable or None
+        ``factory(belief, control_period, config, n=None)`` when the class is not built that way
+        (the policy controller, which loads a callable the configuration names).
+    self_contained : bool
+        It runs with its configuration's defaults: ``compare`` and ``reproduce`` run every such
+        entry; one that needs something from the user (a policy to load) is run when asked for.
     """
 
     name: str
@@ -38,9 +44,13 @@ class ControllerEntry:
     config_type: type
     cls: type
     kernel_code: int | None = None
+    factory: object = None
+    self_contained: bool = True
 
     def make(self, belief, control_period: float, config=None, n: int | None = None):
         """The controller designed on ``belief`` (``config``: the entry's defaults when None)."""
+        if self.factory is not None:
+            return self.factory(belief, control_period, config, n=n)
         return self.cls(belief, control_period, config, n=n)
 
 
@@ -48,6 +58,7 @@ def _entries() -> tuple[ControllerEntry, ...]:
     from controllers.learning import LearningConfig, LearningController
     from controllers.lqr import LqrConfig, LqrController
     from controllers.pid import PidConfig, PidController
+    from controllers.policy import PolicyConfig, PolicyController, make_policy_controller
     return (
         ControllerEntry("learning", "the paper's simple learning controller (Eqs. 3, 10, 13-16)",
                         LearningConfig, LearningController, kernel_code=0),
@@ -55,6 +66,8 @@ def _entries() -> tuple[ControllerEntry, ...]:
                         kernel_code=1),
         ControllerEntry("lqr", "Quanser's LQR on the linearized belief model", LqrConfig, LqrController,
                         kernel_code=2),
+        ControllerEntry("policy", "a learned policy obs -> action (--policy MODULE:FUNCTION; docs/gym.md)",
+                        PolicyConfig, PolicyController, factory=make_policy_controller, self_contained=False),
     )
 
 
@@ -62,6 +75,8 @@ def _entries() -> tuple[ControllerEntry, ...]:
 CONTROLLERS: dict[str, ControllerEntry] = {e.name: e for e in _entries()}
 #: Their names (``--controller`` choices), in order.
 NAMES: tuple[str, ...] = tuple(CONTROLLERS)
+#: The ones that run with their defaults (what ``compare`` and ``reproduce`` run), in order.
+SELF_CONTAINED: tuple[str, ...] = tuple(n for n, e in CONTROLLERS.items() if e.self_contained)
 
 
 def entry_of(controller) -> ControllerEntry | None:

@@ -187,8 +187,10 @@ def test_factory_makes_every_controller_with_stable_internals():
     p = params.load("paper")
     m = Measurement(0.0, np.array([0.01, 0.02]), np.array([0.0, 0.1]))
     r = (np.array([0.1, 0.2]), np.zeros(2), np.zeros(2))
+    from controllers.policy import PolicyConfig
+    configs = {"policy": PolicyConfig(policy=lambda obs: np.array([0.5, -0.25]))}   # the one that needs one
     for name in NAMES:
-        ctl = make_controller(name, p, DT)
+        ctl = make_controller(name, p, DT, configs.get(name))
         assert isinstance(ctl, Controller) and ctl.name == name
         keys = list(ctl.internals())
         for k in range(3):

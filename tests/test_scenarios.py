@@ -92,8 +92,9 @@ def test_every_registered_controller_has_a_table_that_round_trips(tmp_path):
     from controllers.registry import CONTROLLERS
     text = ('duration_s = 1\n[pid]\nomega = [2.0, 4.5]\nzeta = [0.9, 0.6]\ntracking_time_s = 0.25\n'
             '[lqr]\nq = [100.0, 50.0, 1.0, 2.0]\nr = [0.01, 0.02]\nreference_rate = false\n'
-            '[learning]\naccel_filter_hz = 25.0\n')
+            '[learning]\naccel_filter_hz = 25.0\n[policy]\npolicy = "mymod:act"\nrate_hz = 100.0\n')
     sc = scenarios.load(_file(tmp_path, text))
+    assert sc.config_for("policy").policy == "mymod:act" and sc.config_for("policy").rate_hz == 100.0
     assert set(sc.controller_configs) == set(CONTROLLERS)
     assert sc.config_for("pid").omega == (2.0, 4.5) and sc.config_for("pid").tracking_time_s == 0.25
     assert sc.config_for("lqr").q == (100.0, 50.0, 1.0, 2.0) and sc.config_for("lqr").reference_rate is False

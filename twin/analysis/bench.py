@@ -344,7 +344,7 @@ def batch(steps_by_n: dict[int, int], repeats: int = 1) -> dict:
 # -- controllers -------------------------------------------------------------------------------------
 def controller_updates(seconds: float, repeats: int) -> dict:
     """Microseconds per ``update()`` of each controller over the measurements of a Case I run."""
-    from controllers.registry import NAMES, make_controller
+    from controllers.registry import SELF_CONTAINED, make_controller
     from twin.core.measurement import Measurement
 
     sc, truth, belief = _case1()
@@ -355,7 +355,7 @@ def controller_updates(seconds: float, repeats: int) -> dict:
                                                                                      rec["meas_psi_dot"]], 1))]
     refs = [sc.reference.at(t) for t in rec.t]
     out = {}
-    for name in NAMES:
+    for name in SELF_CONTAINED:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ctrl = make_controller(name, belief, sc.control_period, sc.config_for(name))

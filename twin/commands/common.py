@@ -8,13 +8,13 @@ from twin.core import params
 
 from twin.sim import scenarios
 from twin.core.errors import UserError
-from controllers.registry import NAMES as CONTROLLER_NAMES
+from controllers.registry import NAMES as CONTROLLER_NAMES, SELF_CONTAINED
 from twin.plants.registry import KINDS as PLANT_KINDS
 
 #: ``--controller`` choices: the registered controllers.
-CONTROLLER_CHOICES = CONTROLLER_NAMES
+CONTROLLER_CHOICES = SELF_CONTAINED
 #: What --controller takes in run, compare and fly: the registered laws or a learned policy (--policy names it).
-WITH_POLICY = CONTROLLER_CHOICES + ("policy",)
+WITH_POLICY = CONTROLLER_NAMES
 
 
 class OneLineParser(argparse.ArgumentParser):

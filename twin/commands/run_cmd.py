@@ -32,7 +32,7 @@ def register(sub) -> None:
                "  aero-twin run --scenario case1 --out out/case1\n"
                "  aero-twin run --scenario case2 --controller lqr --plant analytic --duration 20 --out out/lqr\n"
                "  aero-twin run --scenario my-scenario.toml --params my-params.toml --controller-params estimated --out out/mine\n"
-               "  aero-twin run --scenario case1 --live 8765      watch it in Foxglove at ws://127.0.0.1:8765",
+               "  aero-twin run --scenario case1 --live 8765      watch it in Foxglove at ws://127.0.0.1:8765\n"
                "  aero-twin run --scenario case1 --controller policy --policy mymod:act --out out/policy",
     )
     add_scenario(p)

@@ -10,7 +10,7 @@ import math
 import warnings
 from dataclasses import dataclass, replace
 
-from controllers.registry import NAMES, make_controller
+from controllers.registry import SELF_CONTAINED, make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
@@ -21,8 +21,8 @@ from twin.core.recording import Recording
 from twin.sim.scenarios import Scenario, summary_meta
 from twin.plants.sensors import Realism
 
-#: The registered controllers, in order (what ``compare`` and ``reproduce`` run).
-CONTROLLERS = NAMES
+#: The registered controllers that run with their defaults, in order (what ``compare`` and ``reproduce`` run).
+CONTROLLERS = SELF_CONTAINED
 
 
 @dataclass
@@ -37,17 +37,15 @@ def controller_for(sc: Scenario, name: str, belief, control_period: float, polic
                    policy_rate_hz: float | None = None):
     """The controller ``name`` configured as the scenario says (with its known excitation added, if any).
 
-    ``policy`` (``module:function`` or a callable) and ``policy_rate_hz`` make the ``policy`` controller
-    (:class:`controllers.policy.PolicyController`): a learned policy, not a registered law, so no
-    scenario table configures it.
+    ``policy`` (``module:function`` or a callable) and ``policy_rate_hz`` override the scenario's
+    ``[policy]`` table for the ``policy`` controller (:class:`controllers.policy.PolicyController`),
+    as ``--policy`` and ``--policy-rate`` do on the command line.
     """
-    if name == "policy":
-        if policy is None:
-            raise UserError("the policy controller needs a policy: --policy MODULE:FUNCTION (e.g. --policy mymod:act).")
-        from controllers.policy import PolicyController
-        controller = PolicyController(policy, belief, control_period, policy_rate_hz=policy_rate_hz)
-    else:
-        controller = make_controller(name, belief, control_period, sc.config_for(name))
+    config = sc.config_for(name)
+    if name == "policy" and (policy is not None or policy_rate_hz is not None):
+        config = replace(config, **({"policy": policy} if policy is not None else {}),
+                         **({"rate_hz": policy_rate_hz} if policy_rate_hz is not None else {}))
+    controller = make_controller(name, belief, control_period, config)
     if sc.excitation is not None:
         from twin.sim.excitation import excite
         controller = excite(controller, sc.excitation, where=f"scenario '{sc.name}' [excitation]")

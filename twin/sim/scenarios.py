@@ -244,8 +244,10 @@ def to_dict(sc: Scenario) -> dict:
                     "rate_from_encoder": r.rate_from_encoder, "rate_filter_hz": r.rate_filter_hz,
                     "noise_std_deg": float(deg(r.noise_std_rad)), "seed": r.seed, "rotor_tau_s": r.rotor_tau_s},
     }
-    for name in CONTROLLERS:
-        doc[name] = sc.config_for(name).to_dict()
+    for name, e in CONTROLLERS.items():
+        table = sc.config_for(name).to_dict()
+        if table or e.self_contained:       # an empty [policy] table says nothing
+            doc[name] = table
     if sc.excitation is not None:
         doc["excitation"] = sc.excitation
     return doc
