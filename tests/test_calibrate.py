@@ -111,3 +111,10 @@ def test_calibrate_cli_refuses_a_held_out_log_that_is_also_fitted(logs, tmp_path
     r = run_cli("calibrate", logs / "fit.csv", "--holdout", logs / "fit.csv", "--out", tmp_path / "x.toml")
     assert r.returncode == 2 and "also fitted" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_help_of_the_real_stand_commands():
+    for args in (["--help"], ["calibrate", "--help"], ["replay", "--help"], ["validate", "--help"]):
+        r = run_cli(*args)
+        assert r.returncode == 0 and "usage: aero-twin" in r.stdout, (args, r.stderr[-500:])
+    assert "--holdout" in run_cli("calibrate", "--help").stdout

@@ -13,7 +13,7 @@ from twin.core.outputs import out_dir, out_file
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "calibrate", help="fit the stand model to real logs by simulation error; a parameter set with 95 % intervals",
+        "calibrate", help="fit the stand model to real logs by simulation error; a parameter set with 95 %% intervals",
         description="Fit the free parameters of the base set's model (thrust and drag coefficients, frictions, "
                     "stiffness, rotor constants where the fidelity has them) to real logs by simulation error: each "
                     "experiment is simulated open loop over its whole window from its first state under its logged "
