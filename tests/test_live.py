@@ -188,7 +188,7 @@ def test_live_options_refuse_bad_input_in_one_sentence(tmp_path):
     r = run_cli("run", "--live", "no-port", "--out", tmp_path, "--duration", "0.1")
     assert r.returncode == 2 and "--live no-port: the port must be a number" in r.stderr
     r = run_cli("run", "--speed", "2", "--out", tmp_path, "--duration", "0.1")
-    assert r.returncode == 2 and "--speed and --exit go with --live" in r.stderr
+    assert r.returncode == 2 and "--speed, --exit and --wait-client go with --live" in r.stderr
     r = run_cli("run", "--live", "0", "--speed", "-1", "--out", tmp_path, "--duration", "0.1")
     assert r.returncode == 2 and "--speed must be a number >= 0" in r.stderr
 
@@ -349,7 +349,7 @@ def test_a_stalled_client_is_bounded_and_does_not_hold_up_the_run_or_the_others(
     ends as it would, and a reading client still gets the newest steps up to the last."""
     import websockets
     with cli("run", "--scenario", "case1", "--duration", "20", "--speed", "0", "--live", "0", "--exit",
-             "--no-log", "--out", tmp_path) as (proc, url, lines):
+             "--wait-client", "60", "--no-log", "--out", tmp_path) as (proc, url, lines):
         async def watch():
             async with FoxgloveClient(url) as stalled, FoxgloveClient(url) as reader:
                 for c in (stalled, reader):

@@ -300,19 +300,18 @@ class RotorGeometryPlant(AnalyticPlant):
     name = "analytic+geometry"
 
     def _advance(self, volts, tau, n_steps):
-        p, h = self.params, self.physics_dt
+        # RK4 of twin.core.equations (rk4_lanes) on the variant model: the rotors' yaw torque turns
+        # with the beam (times cos(theta)), the disturbance does not.
+        p = self.params
+        (rp, ry), (tp, ty) = analytic.torques(p, *volts.tolist()), tau.tolist()
 
-        def f(x):
-            return np.concatenate([x[2:4], accel_rotor_geometry(p, x, volts, tau)])
+        def geometry(p, th, thd, psd, up, uy, lane):
+            return analytic.accel_lanes(p, th, thd, psd, rp + tp, ry * lane.cos(th) + ty, lane)
 
-        x = self._x
+        x = tuple(self._x.tolist())
         for _ in range(n_steps):
-            k1 = f(x)
-            k2 = f(x + 0.5 * h * k1)
-            k3 = f(x + 0.5 * h * k2)
-            k4 = f(x + h * k3)
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        self._x = x
+            x = analytic.rk4_lanes(p, x, 0.0, 0.0, self.physics_dt, accel=geometry)
+        self._x = np.array(x)
 
     def _accel(self):
         return accel_rotor_geometry(self.params, self._x, self._volts, self._tau)

@@ -21,6 +21,9 @@ def add_live_options(p: argparse.ArgumentParser) -> None:
                         "as the loop goes)")
     g.add_argument("--exit", action="store_true",
                    help="with --live: leave when the run ends instead of serving until Ctrl-C")
+    g.add_argument("--wait-client", type=float, default=None, metavar="S",
+                   help="with --live: once the run's channels are advertised, wait up to S seconds for a Foxglove "
+                        "client to subscribe before the first step (default: start at once)")
 
 
 class LiveSession:
@@ -38,10 +41,13 @@ class LiveSession:
         self.quiet = quiet
         self.server = None
         self._recorder = None
+        wait = getattr(args, "wait_client", None)
         if args.live is None:
-            if args.speed is not None or args.exit:
-                raise UserError("--speed and --exit go with --live [HOST:]PORT.")
+            if args.speed is not None or args.exit or wait is not None:
+                raise UserError("--speed, --exit and --wait-client go with --live [HOST:]PORT.")
             return
+        if wait is not None and not (wait >= 0 and wait < 1e6):
+            raise UserError(f"--wait-client must be a number of seconds >= 0, got {wait}.")
         speed = 1.0 if args.speed is None else args.speed
         if not (speed >= 0 and speed < 1e6):
             raise UserError(f"--speed must be a number >= 0 (1 real time, 0 as fast as it goes), got {speed}.")
@@ -55,6 +61,7 @@ class LiveSession:
         print(f"live: Foxglove on {self.server.url} (open connection, Foxglove WebSocket; layout "
               f"docs/foxglove-layout.json){'' if speed == 1 else f', {speed:g}x real time' if speed else ', unpaced'}",
               file=sys.stderr, flush=True)
+        self.wait_client_s = wait or 0.0
 
     def recorders(self, mailbox=None) -> list:
         """``[the live recorder]`` (the same one for every run of the command), or ``[]``."""
@@ -62,7 +69,8 @@ class LiveSession:
             return []
         from twin.io.live.recorder import LiveRecorder
         if self._recorder is None:
-            self._recorder = LiveRecorder(self.server, speed=self.speed, mailbox=mailbox)
+            self._recorder = LiveRecorder(self.server, speed=self.speed, mailbox=mailbox,
+                                          wait_client_s=self.wait_client_s)
         else:
             self.server.new_session()     # a new run: clients start over
             self._recorder.mailbox = mailbox

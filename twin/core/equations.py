@@ -76,21 +76,23 @@ def accel_lanes(p: ParamSet, th, thd, psd, up, uy, lane=FLOATS):
     return (up + a2) / a1, (uy + b2) / b1
 
 
-def rk4_lanes(p: ParamSet, x, up, uy, dt: float, lane=FLOATS):
+def rk4_lanes(p: ParamSet, x, up, uy, dt: float, lane=FLOATS, accel=accel_lanes):
     """One classical Runge-Kutta step of ``x = (theta, psi, theta_dot, psi_dot)`` with the torques held.
 
     ``(up, uy)`` is ``K @ V + tau``, N m; ``dt`` in s. Returns the new four quantities. The
-    dynamics do not depend on psi, so its intermediate stages are not formed.
+    dynamics do not depend on psi, so its intermediate stages are not formed. ``accel`` (the
+    signature of :func:`accel_lanes`) is the model; a variant of it (the validation's rotor geometry)
+    is integrated by the same steps.
     """
     th, ps, thd, psd = x
     h = 0.5 * dt
-    a1p, a1y = accel_lanes(p, th, thd, psd, up, uy, lane)
+    a1p, a1y = accel(p, th, thd, psd, up, uy, lane)
     t2, td2, pd2 = th + h * thd, thd + h * a1p, psd + h * a1y
-    a2p, a2y = accel_lanes(p, t2, td2, pd2, up, uy, lane)
+    a2p, a2y = accel(p, t2, td2, pd2, up, uy, lane)
     t3, td3, pd3 = th + h * td2, thd + h * a2p, psd + h * a2y
-    a3p, a3y = accel_lanes(p, t3, td3, pd3, up, uy, lane)
+    a3p, a3y = accel(p, t3, td3, pd3, up, uy, lane)
     t4, td4, pd4 = th + dt * td3, thd + dt * a3p, psd + dt * a3y
-    a4p, a4y = accel_lanes(p, t4, td4, pd4, up, uy, lane)
+    a4p, a4y = accel(p, t4, td4, pd4, up, uy, lane)
     w = dt / 6.0
     return (th + w * (thd + 2.0 * td2 + 2.0 * td3 + td4),
             ps + w * (psd + 2.0 * pd2 + 2.0 * pd3 + pd4),

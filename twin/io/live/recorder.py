@@ -60,10 +60,12 @@ class LiveRecorder:
     """
 
     def __init__(self, server, *, speed: float = 0.0, mailbox=None, batch_s: float = BATCH_S,
-                 model_xml: str | None = None):
+                 model_xml: str | None = None, wait_client_s: float = 0.0):
         if not (speed >= 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a finite number >= 0, got {speed}")
         self.server = server
+        #: Seconds :meth:`begin` waits, its channels advertised, for a client to subscribe (first run only).
+        self.wait_client_s = float(wait_client_s)
         self.speed = float(speed)
         self.mailbox = mailbox
         self.model_xml = model_xml
@@ -118,6 +120,9 @@ class LiveRecorder:
         self._next_scene = 0.0
         self._last = None
         self._begun = True
+        if self.wait_client_s > 0:                 # --wait-client: the channels exist now; wait for a subscriber
+            self.server.subscribed.wait(self.wait_client_s)
+            self.wait_client_s = 0.0
         self._publish_scene(0)
 
     def record(self, row) -> None:

@@ -12,6 +12,8 @@ the process never queues without bound (:data:`BACKLOG`).
 
 from __future__ import annotations
 
+import threading
+
 import ipaddress
 import time
 
@@ -22,6 +24,28 @@ DEFAULT_HOST = "127.0.0.1"
 #: Outgoing data messages kept per client before the oldest are dropped: at a 1-kHz run's ~6
 #: messages a step, about 0.3 s of data.
 BACKLOG = 2048
+
+
+def _subscriptions_seen(inner, event: threading.Event):
+    """A ServerListener that sets ``event`` at the first subscription and forwards every call to ``inner``."""
+    import foxglove
+
+    class Forwarding(foxglove.ServerListener):
+        def on_subscribe(self, *args):
+            event.set()
+            if inner is not None and hasattr(inner, "on_subscribe"):
+                return inner.on_subscribe(*args)
+
+    def forward(name):
+        def method(self, *args):
+            return getattr(inner, name)(*args)
+        return method
+
+    for name in dir(foxglove.ServerListener):
+        if name.startswith("on_") and name != "on_subscribe" and inner is not None and hasattr(inner, name) \
+                and getattr(type(inner), name, None) is not getattr(foxglove.ServerListener, name, None):
+            setattr(Forwarding, name, forward(name))
+    return Forwarding()
 
 
 def parse_address(text: str, option: str = "--live") -> tuple[str, int]:
@@ -81,6 +105,8 @@ class LiveServer:
         from foxglove.websocket import Capability
 
         self.context = foxglove.Context()
+        #: Set when a client first subscribes to a channel (``--wait-client``).
+        self.subscribed = threading.Event()
         caps = []
         if listener is not None:
             caps.append(Capability.Parameters)
@@ -89,7 +115,7 @@ class LiveServer:
         try:
             self._server = foxglove.start_server(
                 name=name, host=host, port=port, context=self.context, capabilities=caps,
-                server_listener=listener, services=list(services or []) or None,
+                server_listener=_subscriptions_seen(listener, self.subscribed), services=list(services or []) or None,
                 supported_encodings=["json"] if services else None, message_backlog_size=int(backlog))
         except Exception as exc:   # the SDK raises its own error types for bind failures
             raise UserError(f"cannot serve Foxglove on {host}:{port}: {exc}.") from None
