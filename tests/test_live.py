@@ -348,7 +348,8 @@ def test_a_stalled_client_is_bounded_and_does_not_hold_up_the_run_or_the_others(
     backlog for it (oldest data dropped; a client whose queue stays full is disconnected), the run
     ends as it would, and a reading client still gets the newest steps up to the last."""
     import websockets
-    with cli("run", "--scenario", "case1", "--duration", "20", "--speed", "0", "--live", "0", "--exit",
+    # 200 s unpaced: a flood far larger than what a socket's kernel buffers and the server's backlog hold
+    with cli("run", "--scenario", "case1", "--duration", "200", "--speed", "0", "--live", "0", "--exit",
              "--wait-client", "60", "--no-log", "--out", tmp_path) as (proc, url, lines):
         async def watch():
             async with FoxgloveClient(url) as stalled, FoxgloveClient(url) as reader:
@@ -373,7 +374,7 @@ def test_a_stalled_client_is_bounded_and_does_not_hold_up_the_run_or_the_others(
                 return stalled, reader
         stalled, reader = asyncio.run(watch())
     assert proc.returncode == 0
-    total = 20000 * len([ch for ch in reader.channels.values() if ch["topic"] not in ("/aero/scene", "/log")])
+    total = 200000 * len([ch for ch in reader.channels.values() if ch["topic"] not in ("/aero/scene", "/log")])
     assert sum(stalled.counts.values()) < total / 2          # bounded: most of the flood never queued for it
     last = max(round(ns / 1e6) for _, ns, _ in reader.messages["/aero/state"])
-    assert last == 19999                                     # the newest data reached the reading client
+    assert last == 199999                                    # the newest data reached the reading client
