@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -64,3 +66,49 @@ def sigkill_logging_child(tmp_path: Path, source: str, mode: str, after_s: float
 @pytest.fixture
 def cli():
     return run_cli
+
+
+def free_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None):
+    """``aero-twin vehicle`` as a subprocess on 127.0.0.1; yields the URL ``fly`` connects to.
+
+    On leaving it is terminated and must have exited 0 (its stderr is the assertion's message).
+    """
+    port = free_port()
+    cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
+           "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet"]
+    cmd += ["--no-log"] if log is None else ["--log", str(log)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
+    try:
+        yield f"udpout:127.0.0.1:{port}"
+    finally:
+        proc.terminate()
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        assert proc.returncode == 0, err
+
+
+class PD:
+    """A small PD controller for plant and protocol tests (the paper's controllers are tested elsewhere)."""
+
+    name = "pd"
+
+    def reset(self):
+        pass
+
+    def update(self, t, m, ref):
+        r, r_dot, _ = ref
+        return 60.0 * (r - m.angles) + 20.0 * (r_dot - m.rates)
+
+    def internals(self):
+        return {}

@@ -4,7 +4,6 @@ the stand over MAVLink (a vehicle subprocess on 127.0.0.1), rendering, and bad o
 
 from __future__ import annotations
 
-import contextlib
 import math
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_port, vehicle_process
 
 gym = pytest.importorskip("gymnasium")
 
@@ -213,24 +213,9 @@ def test_same_step_autoreset_puts_the_final_observation_in_info():
 
 
 # -- the stand: a vehicle subprocess on 127.0.0.1 --------------------------------------------------
-@contextlib.contextmanager
 def vehicle(mode="lockstep", backend="twin"):
-    """``aero-twin vehicle`` in ``mode`` as a subprocess (test_mavlink_fly's lockstep_vehicle, for either mode)."""
-    from test_mavlink_fly import free_port
-    port = free_port()
-    cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", "paper",
-           "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet", "--no-log"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        yield f"udpout:127.0.0.1:{port}"
-    finally:
-        proc.terminate()
-        try:
-            _, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        assert proc.returncode == 0, err
+    """``aero-twin vehicle`` in ``mode`` as a subprocess (conftest.vehicle_process)."""
+    return vehicle_process(mode=mode, backend=backend, cwd=ROOT)
 
 
 def vehicle_armed(url: str) -> bool:
@@ -291,7 +276,6 @@ def test_a_realtime_vehicle_stops_an_agent_slower_than_its_watchdog():
 
 
 def test_reset_on_the_real_stand_waits_for_rest_at_0_volts():
-    from test_mavlink_fly import free_port
     port = free_port()
     proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "stand_fake_vehicle.py"), str(port), "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)

@@ -1,14 +1,13 @@
 """``fly`` against a lockstep MuJoCo twin reproduces ``run`` of the same scenario in every summary figure."""
 
-import contextlib
 import json
 import math
-import socket
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from conftest import free_port, vehicle_process  # noqa: F401  (free_port: used by the other MAVLink tests)
 
 from twin.sim import scenarios
 from twin.sim.experiment import run_scenario
@@ -19,31 +18,9 @@ NOT_FIGURES = {"wall_time_s", "plant", "link", "vehicle"}
 TOLERANCE = 1e-6
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-@contextlib.contextmanager
 def lockstep_vehicle(params="paper", backend="twin", log=None):
-    port = free_port()
-    cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", "lockstep", "--params", params,
-           "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet"]
-    cmd += ["--no-log"] if log is None else ["--log", str(log)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        yield f"udpout:127.0.0.1:{port}"
-    finally:
-        proc.terminate()
-        try:
-            _, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        assert proc.returncode == 0, err
+    """A lockstep vehicle subprocess (conftest.vehicle_process)."""
+    return vehicle_process(mode="lockstep", backend=backend, params=params, log=log)
 
 
 def figures(summary: dict, prefix="") -> dict:

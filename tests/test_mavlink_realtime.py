@@ -33,18 +33,6 @@ RATE_HZ = 500.0
 DT = 1.0 / RATE_HZ
 
 
-class PD:
-    name = "pd"
-
-    def reset(self):
-        pass
-
-    def update(self, t, m, ref):
-        r, r_dot, _ = ref
-        return 60.0 * (r - m.angles) + 20.0 * (r_dot - m.rates)
-
-    def internals(self):
-        return {}
 
 
 def free_port() -> int:

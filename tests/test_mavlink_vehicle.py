@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import PD
 from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core import params as paramsets
@@ -28,20 +29,6 @@ REF = Reference(AxisSignal("cos", math.radians(10), 1.0), AxisSignal("sin", math
 KEY = hashlib.sha256(b"test stand").digest()
 
 
-class PD:
-    """A small controller for protocol tests (the paper's controllers are tested with fly)."""
-
-    name = "pd"
-
-    def reset(self):
-        pass
-
-    def update(self, t, m, ref):
-        r, r_dot, _ = ref
-        return 60.0 * (r - m.angles) + 20.0 * (r_dot - m.rates)
-
-    def internals(self):
-        return {}
 
 
 def analytic_factory(dt=1e-3):

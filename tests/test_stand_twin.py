@@ -11,6 +11,7 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
+from conftest import PD
 
 from twin.core import params
 from twin.core import rotor_equations as E
@@ -165,18 +166,6 @@ def test_the_compiled_loop_refuses_the_analytic_stand_model(stand):
 
 
 # -- the rest of the project takes the stand twin ------------------------------------------------------
-class _PD:
-    name = "pd"
-
-    def reset(self):
-        pass
-
-    def update(self, t, m, ref):
-        r, r_dot, _ = ref
-        return 60.0 * (r - m.angles) + 20.0 * (r_dot - m.rates)
-
-    def internals(self):
-        return {}
 
 
 def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
@@ -199,7 +188,7 @@ def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
         ch = open_channel(f"udpout:127.0.0.1:{control.link.address[1]}", "control", *P.CONTROLLER_ID)
         plant = RemotePlant(ch, connect_timeout_s=5.0)
         try:
-            over = run_loop(plant, _PD(), ref, 0.3)
+            over = run_loop(plant, PD(), ref, 0.3)
         finally:
             plant.close()
             ch.close()
@@ -207,7 +196,7 @@ def test_the_mavlink_vehicle_serves_the_stand_twin(stand):
         veh.stop()
         th.join(5.0)
         control.close()
-    local = run_loop(MujocoPlant(stand), _PD(), ref, 0.3)
+    local = run_loop(MujocoPlant(stand), PD(), ref, 0.3)
     # the vehicle's measurements carry no rotor speeds over MAVLink: the local run's rotor channels aside
     assert local.recording.channels[-2:] == ["rotor.omega_main", "rotor.omega_tail"]
     assert over.recording.channels == local.recording.channels[:-2]

@@ -8,7 +8,6 @@ import sys
 
 from twin.core import params as paramsets
 from twin.commands.common import PLANT_KINDS
-from twin.core.errors import UserError
 from twin.core.outputs import out_dir
 
 

@@ -314,6 +314,26 @@ class ParamSet:
         return out
 
 
+def _check_signs(obj, prefix: str, fields, positive, non_negative, units: dict, where: str) -> None:
+    """Every field of ``obj`` finite, those in ``positive`` > 0, those in ``non_negative`` >= 0.
+
+    Raises
+    ------
+    UserError
+        Naming ``where`` and the field (``prefix`` + name) with its unit.
+    """
+    for k in fields:
+        v = getattr(obj, k)
+        if not math.isfinite(v):
+            raise UserError(f"{where}: field '{prefix}{k}' is {v}, not a finite number.")
+    for k in positive:
+        if getattr(obj, k) <= 0:
+            raise UserError(f"{where}: field '{prefix}{k}' must be positive ({units[k]}), got {getattr(obj, k)}.")
+    for k in non_negative:
+        if getattr(obj, k) < 0:
+            raise UserError(f"{where}: field '{prefix}{k}' must not be negative ({units[k]}), got {getattr(obj, k)}.")
+
+
 def validate(p: ParamSet, where: str) -> None:
     """Refuse a physically meaningless set with one sentence naming ``where`` and the field.
 
@@ -323,16 +343,7 @@ def validate(p: ParamSet, where: str) -> None:
         On a non-finite value, a non-positive mass, inertia, gravity, arm or voltage limit, a
         negative friction, stiffness or offset, or a singular thrust-gain matrix.
     """
-    for k in FIELDS:
-        v = getattr(p, k)
-        if not math.isfinite(v):
-            raise UserError(f"{where}: field '{k}' is {v}, not a finite number.")
-    for k in _POSITIVE:
-        if getattr(p, k) <= 0:
-            raise UserError(f"{where}: field '{k}' must be positive ({UNITS[k]}), got {getattr(p, k)}.")
-    for k in _NON_NEGATIVE:
-        if getattr(p, k) < 0:
-            raise UserError(f"{where}: field '{k}' must not be negative ({UNITS[k]}), got {getattr(p, k)}.")
+    _check_signs(p, "", FIELDS, _POSITIVE, _NON_NEGATIVE, UNITS, where)
     for k in STAND_FIELDS:
         v = getattr(p, k)
         if not math.isfinite(v) or v < 0:
@@ -350,16 +361,7 @@ def validate(p: ParamSet, where: str) -> None:
         r = getattr(p, w)
         if r is None:
             continue
-        for k in ROTOR_FIELDS:
-            v = getattr(r, k)
-            if not math.isfinite(v):
-                raise UserError(f"{where}: field 'rotor.{w}.{k}' is {v}, not a finite number.")
-        for k in _ROTOR_POSITIVE:
-            if getattr(r, k) <= 0:
-                raise UserError(f"{where}: field 'rotor.{w}.{k}' must be positive ({ROTOR_UNITS[k]}), got {getattr(r, k)}.")
-        for k in _ROTOR_NON_NEGATIVE:
-            if getattr(r, k) < 0:
-                raise UserError(f"{where}: field 'rotor.{w}.{k}' must not be negative ({ROTOR_UNITS[k]}), got {getattr(r, k)}.")
+        _check_signs(r, f"rotor.{w}.", ROTOR_FIELDS, _ROTOR_POSITIVE, _ROTOR_NON_NEGATIVE, ROTOR_UNITS, where)
         if r.spin not in (1.0, -1.0):
             raise UserError(f"{where}: field 'rotor.{w}.spin' must be +1 or -1, got {r.spin}.")
     det = p.Kpp * p.Kyy - p.Kpy * p.Kyp

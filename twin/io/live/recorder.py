@@ -79,7 +79,6 @@ class LiveRecorder:
         """Advertise the run's channels (row topics, ``/tf``, ``/aero/scene``, ``/log``) and the scene."""
         from foxglove import Channel, Schema
 
-        ctx = self.server.context
         self._channels = list(channels)
         if "t" not in self._channels:
             raise ValueError("a live run needs a time channel 't'")

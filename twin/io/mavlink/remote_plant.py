@@ -292,8 +292,8 @@ class RemotePlant:
             self.v_max = self._echo[name]
         return self._echo[name]
 
-    def _command(self, msg, timeout_s: float = 2.0, done=None) -> int:
-        """Send a COMMAND_LONG until its ACK (and ``done()``, if given) arrive; returns the result.
+    def _send_command(self, msg):
+        """Send a COMMAND_LONG afresh (its old ACK forgotten); returns the function that retransmits it.
 
         Each retransmission increments ``confirmation``, so the vehicle knows a repeat from a new
         command and acknowledges it again without acting twice.
@@ -305,6 +305,11 @@ class RemotePlant:
         def resend():
             msg.confirmation = min(255, msg.confirmation + 1)
             self._send(msg)
+        return resend
+
+    def _command(self, msg, timeout_s: float = 2.0, done=None) -> int:
+        """Send a COMMAND_LONG until its ACK (and ``done()``, if given) arrive; returns the result."""
+        resend = self._send_command(msg)
 
         def finished():
             result = self._acks.get(msg.command)
@@ -329,13 +334,7 @@ class RemotePlant:
         msg = P.reset_message(initial_state, self.vehicle)
         msg.param7 = 1.0                       # arm right after the reset: the first tick is ours
         self._min_stamp = self._max_stamp + 1  # what was measured so far is from before the reset
-        self._acks.pop(msg.command, None)
-        msg.confirmation = 0
-        self._send(msg)
-
-        def resend():
-            msg.confirmation = min(255, msg.confirmation + 1)
-            self._send(msg)
+        resend = self._send_command(msg)
 
         def finished():
             result = self._acks.get(msg.command)
