@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -76,18 +77,31 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None):
-    """``aero-twin vehicle`` as a subprocess on 127.0.0.1; yields the URL ``fly`` connects to.
+def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None, transport="udp"):
+    """``aero-twin vehicle`` as a subprocess; yields the URL ``fly`` connects to.
 
-    On leaving it is terminated and must have exited 0 (its stderr is the assertion's message).
+    ``transport``: ``udp`` (127.0.0.1, a free port) or ``shm`` (a shared-memory link of a fresh
+    name, yielded once the vehicle has created it). On leaving it is terminated and must have
+    exited 0 (its stderr is the assertion's message).
     """
-    port = free_port()
+    if transport == "shm":
+        name = f"test-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+        listen = connect = f"shm:{name}"
+    else:
+        port = free_port()
+        listen, connect = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
-           "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet"]
+           "--listen", listen, "--no-gcs", "--duration", "120", "--quiet"]
     cmd += ["--no-log"] if log is None else ["--log", str(log)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
     try:
-        yield f"udpout:127.0.0.1:{port}"
+        if transport == "shm":
+            from twin.io.mavlink.shm_link import segment_path
+            deadline = time.monotonic() + 60.0
+            while not os.path.exists(segment_path(name)):
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else ""
+                time.sleep(0.02)
+        yield connect
     finally:
         proc.terminate()
         try:

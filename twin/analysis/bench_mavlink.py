@@ -62,18 +62,36 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def vehicle_process(mode: str, *, backend: str = "twin", params: str = "paper", rate_hz: float = 1000.0,
-                    stats_path: Path | None = None, limit_s: float = 600.0, extra=()):
-    """``aero-twin vehicle`` in its own process on a free loopback port; yields the URL to connect to."""
-    port = _free_port()
+                    stats_path: Path | None = None, limit_s: float = 600.0, extra=(), transport: str = "udp"):
+    """``aero-twin vehicle`` in its own process; yields the URL to connect to.
+
+    ``transport``: ``udp`` (a free loopback port) or ``shm`` (a shared-memory link of a fresh name,
+    :mod:`twin.io.mavlink.shm_link`; yielded once the vehicle has created it).
+    """
+    if transport == "shm":
+        name = f"bench-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+        listen = connect = f"shm:{name}"
+    elif transport == "udp":
+        port = _free_port()
+        listen, connect = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+    else:
+        raise ValueError(f"transport must be 'udp' or 'shm', got {transport!r}")
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
-           "--rate", repr(rate_hz), "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--no-log",
+           "--rate", repr(rate_hz), "--listen", listen, "--no-gcs", "--no-log",
            "--duration", repr(limit_s), "--quiet"]
     if stats_path is not None:
         cmd += ["--stats-json", str(stats_path)]
     cmd += list(extra)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        yield f"udpout:127.0.0.1:{port}"
+        if transport == "shm":
+            from twin.io.mavlink.shm_link import segment_path
+            deadline = time.monotonic() + 30.0
+            while not os.path.exists(segment_path(name)):
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise UserError(f"the benchmark's vehicle process did not create {connect}")
+                time.sleep(0.01)
+        yield connect
     finally:
         proc.terminate()
         try:
@@ -337,7 +355,7 @@ def floor_verdict(floor_us: float, breakdown: dict, realtime_factor: float, rate
 
 
 def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", controller: str = "learning",
-                             rate_hz: float = 1000.0, floor_round_trips: int = 5000) -> dict:
+                             rate_hz: float = 1000.0, floor_round_trips: int = 5000, transport: str = "shm") -> dict:
     """``fly`` of ``scenario`` against a lockstep MuJoCo twin, with the floor measured around it.
 
     The floor (:func:`udp_floor`) is measured just before and just after the run, and the lower
@@ -361,7 +379,7 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
         warnings.simplefilter("ignore")
         stats_path = Path(tmp) / "vehicle.json"
         with vehicle_process("lockstep", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
-                             extra=["--trace-phases"]) as url:
+                             extra=["--trace-phases"], transport=transport) as url:
             t0, cpu0 = time.perf_counter(), time.process_time()
             fly = fly_scenario(sc, controller, url, duration=seconds, trace_phases=True)
             fly_wall, fly_cpu = time.perf_counter() - t0, time.process_time() - cpu0
@@ -381,6 +399,7 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     factor = seconds / loop_wall
     out = {
         "scenario": sc.name, "controller": controller, "rate_hz": rate_hz, "steps": steps,
+        "transport": transport, "control_link": url,
         "realtime_factor": factor,
         "realtime_factor_with_setup": seconds / fly_wall,
         "mavlink_lockstep_floor_us": floor["floor_us"],
@@ -522,13 +541,16 @@ def main(argv=None) -> int:
                     "JSON on stdout. 'aero-twin bench --only mavlink' runs the same, best of 3.")
     parser.add_argument("seconds", nargs="?", type=float, default=10.0,
                         help="plant seconds of each run (default: %(default)s)")
+    parser.add_argument("--transport", choices=("shm", "udp"), default="shm",
+                        help="the lockstep run's control link: shared memory (the default for a controller on "
+                             "the vehicle's host) or UDP on loopback (default: %(default)s)")
     parser.add_argument("--only", choices=("lockstep", "realtime", "floor", "foxglove"), default=None,
                         help="one figure only (floor: the raw round trip alone; foxglove: the realtime latency with "
                              "a Foxglove client)")
     args = parser.parse_args(argv)
     out = {}
     if args.only in (None, "lockstep"):
-        out["lockstep"] = lockstep_realtime_factor(args.seconds)
+        out["lockstep"] = lockstep_realtime_factor(args.seconds, transport=args.transport)
     if args.only == "floor":
         out["floor"] = udp_floor()
     if args.only in (None, "realtime"):

@@ -34,6 +34,7 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Examples:\n"
                "  aero-twin vehicle --mode lockstep                 the MuJoCo twin, as fast as the controller\n"
+               "  aero-twin vehicle --mode lockstep --listen shm:aero   faster still, for a controller on this host\n"
                "  aero-twin vehicle --out out/stand-day1            its log in out/stand-day1/vehicle-<time>.mcap\n"
                "  aero-twin vehicle --mode realtime --gcs udpout:127.0.0.1:14550 --gcs tcpin:127.0.0.1:5760\n"
                "  aero-twin vehicle --backend quanser --mode realtime --signing-key stand.key",
@@ -45,7 +46,8 @@ def register(sub) -> None:
                    help="realtime: the plant runs on the monotonic clock; lockstep: one control period per "
                         "command (default: %(default)s)")
     p.add_argument("--listen", default=DEFAULT_LISTEN, metavar="URL",
-                   help="the controller's link (default: %(default)s)")
+                   help="the controller's link (default: %(default)s); shm:NAME for a controller on this host "
+                        "in lockstep, the fastest link there is ('aero-twin fly --connect shm:NAME')")
     p.add_argument("--gcs", action="append", default=None, metavar="URL",
                    help=f"a ground-station link, repeatable (default: {DEFAULT_GCS}); --no-gcs for none")
     p.add_argument("--no-gcs", action="store_true", help="no ground-station link")
@@ -177,10 +179,10 @@ def main(args) -> int:
     channels = []
     links = []            # the Foxglove server, closed with the MAVLink links
     try:
-        control = open_channel(args.listen, "control", *P.VEHICLE_ID, key=key, link_id=1)
+        control = open_channel(args.listen, "control", *P.VEHICLE_ID, key=key, link_id=1, serve=True)
         channels.append(control)
         for i, url in enumerate(gcs_urls):
-            channels.append(open_channel(url, f"gcs{i}", *P.VEHICLE_ID, link_id=2 + i))
+            channels.append(open_channel(url, f"gcs{i}", *P.VEHICLE_ID, link_id=2 + i, serve=True))
         recorder = None
         if mcap_path is not None:
             from twin.io.log import McapRecorder

@@ -12,6 +12,10 @@ URLs
     Connect to a TCP server.
 ``tcpin:HOST:PORT``
     Listen for TCP clients; every client gets everything.
+``shm:NAME``
+    Shared memory on this host (:mod:`twin.io.mavlink.shm_link`): the vehicle serves it, one
+    controller attaches; the fastest lockstep there is between two processes (no system call a
+    step while both sides have a core).
 ``/dev/ttyUSB0[,BAUD]`` or ``COM3[,BAUD]``
     A serial port, 57600 baud unless given: through pyserial where it is installed, else (Linux,
     macOS) the tty itself in raw mode.
@@ -26,6 +30,7 @@ from __future__ import annotations
 import errno
 import math
 import os
+import re
 import select
 import socket
 import time
@@ -47,13 +52,15 @@ LOCKSTEP_SPIN_S = 0.00015
 #: every poll made lockstep slower: docs/mavlink.md §8); a lockstep reply normally comes within
 #: ~0.1 ms, so the first yield falls after it.
 YIELD_EVERY_S = 0.0001
+#: While busy-polling a shared-memory link, other links (sockets) are tried at most this often, s.
+CHEAP_POLL_EVERY_S = 0.00005
 
 
 @dataclass(frozen=True)
 class LinkSpec:
     """A parsed link URL."""
 
-    kind: str          # udpin, udpout, tcp, tcpin, serial
+    kind: str          # udpin, udpout, tcp, tcpin, shm, serial
     host: str = ""
     port: int = 0
     device: str = ""
@@ -63,6 +70,8 @@ class LinkSpec:
     def url(self) -> str:
         if self.kind == "serial":
             return f"{self.device},{self.baud}"
+        if self.kind == "shm":
+            return f"shm:{self.host}"
         return f"{self.kind}:{self.host}:{self.port}"
 
 
@@ -70,6 +79,11 @@ def parse_url(url: str) -> LinkSpec:
     """Parse a link URL (module docstring) or raise a UserError naming it."""
     s = str(url).strip()
     head, _, rest = s.partition(":")
+    if head.lower() == "shm":
+        if not _SHM_NAME.fullmatch(rest):
+            raise UserError(f"link '{url}': expected shm:NAME with NAME of letters, digits, '.', '_' or '-' "
+                            "(at most 64), e.g. shm:aero.")
+        return LinkSpec("shm", rest)
     kind = {"udp": "udpin", "udpin": "udpin", "udpout": "udpout", "tcp": "tcp", "tcpin": "tcpin"}.get(head.lower())
     if kind is not None:
         host, sep, port = rest.rpartition(":")
@@ -92,7 +106,10 @@ def parse_url(url: str) -> LinkSpec:
             raise UserError(f"link '{url}': baud rate '{baud}' is not a number.") from None
         return LinkSpec("serial", device=dev, baud=b)
     raise UserError(f"link '{url}' is not a MAVLink URL (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                    "tcpin:HOST:PORT or a serial device such as /dev/ttyUSB0,57600).")
+                    "tcpin:HOST:PORT, shm:NAME or a serial device such as /dev/ttyUSB0,57600).")
+
+
+_SHM_NAME = re.compile(r"[A-Za-z0-9._-]{1,64}")
 
 
 # -- links: bytes in, bytes out ------------------------------------------------------------------
@@ -165,6 +182,10 @@ class UdpLink:
             if len(out) >= limit:
                 break
         return out
+
+    def pending(self) -> bool:
+        """A datagram the busy-poll took is waiting for :meth:`read`."""
+        return bool(self._early)
 
     def try_read(self) -> bool:
         """Take one datagram if there is one, for the next :meth:`read`; True if one was taken.
@@ -388,9 +409,12 @@ class SerialLink:
             self.fd = None
 
 
-def open_link(url: str):
-    """Open the link a URL names."""
+def open_link(url: str, serve: bool = False):
+    """Open the link a URL names; ``serve``: this side serves a ``shm:`` link (the vehicle)."""
     spec = parse_url(url)
+    if spec.kind == "shm":
+        from twin.io.mavlink.shm_link import ShmLink
+        return ShmLink(spec, serve)
     if spec.kind in ("udpin", "udpout"):
         return UdpLink(spec)
     if spec.kind == "tcp":
@@ -507,9 +531,9 @@ class Channel:
 
 
 def open_channel(url: str, name: str, sysid: int, compid: int, key: bytes | None = None,
-                 link_id: int = 0, skip_ids=()) -> Channel:
-    """Open ``url`` and wrap it in a :class:`Channel`."""
-    return Channel(open_link(url), name, sysid, compid, key=key, link_id=link_id, skip_ids=skip_ids)
+                 link_id: int = 0, skip_ids=(), serve: bool = False) -> Channel:
+    """Open ``url`` and wrap it in a :class:`Channel` (``serve``: as :func:`open_link`)."""
+    return Channel(open_link(url, serve), name, sysid, compid, key=key, link_id=link_id, skip_ids=skip_ids)
 
 
 def _fds(channels) -> list[int]:
@@ -518,9 +542,16 @@ def _fds(channels) -> list[int]:
     return [fd for ch in channels for fd in ch.filenos()]
 
 
+def _pending(ch) -> bool:
+    """Something on ``ch`` a read would return without a system call (a busy-poll took a datagram,
+    or a shared-memory ring holds a write)."""
+    p = getattr(ch.link, "pending", None)
+    return p is not None and p()
+
+
 def _taken(channels) -> bool:
-    """True if a busy-poll already took a datagram on one of ``channels`` that no read has had yet."""
-    return any(getattr(ch.link, "_early", None) for ch in channels)
+    """True if one of ``channels`` has something to read that costs no system call to find."""
+    return any(_pending(ch) for ch in channels)
 
 
 class SpinPolicy:
@@ -583,7 +614,13 @@ class SpinPolicy:
         """Fold in how long the last wait took (one that got something), s."""
         kind = self._spinning
         old = self.typical_s[kind]
-        self.typical_s[kind] = waited_s if old is None else old + self.smoothing * (waited_s - old)
+        if old is None:
+            self.typical_s[kind] = waited_s
+            return
+        # An outlier (the peer's once-a-second housekeeping, a page fault) moves the average by at
+        # most as much as a wait of twice the average: otherwise a single one, landing on the kind
+        # chosen 63 times in 64, would hand the choice to the kind sampled once in 64.
+        self.typical_s[kind] = old + self.smoothing * (min(waited_s, 2.0 * old) - old)
 
 
 def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0, ready: list | None = None) -> bool:
@@ -600,7 +637,7 @@ def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0, ready: list
     """
     if _taken(channels):
         if ready is not None:
-            ready.extend(ch for ch in channels if getattr(ch.link, "_early", None))
+            ready.extend(ch for ch in channels if _pending(ch))
         return True
     if isinstance(spin_s, SpinPolicy):
         policy = spin_s
@@ -627,13 +664,29 @@ def _wait(channels, timeout: float, spin_s: float, yield_every_s: float, ready: 
             next_yield = now + yield_every_s
             readers = [getattr(ch.link, "try_read", None) for ch in channels]
             if None not in readers:
+                # Links whose poll is a system call (UDP) are tried every turn unless a link
+                # polled in memory (shared memory) is among them: then every CHEAP_POLL_EVERY_S,
+                # so that a ground-station socket does not cost the control link a failing
+                # system call (and the cold Python after it) every turn.
+                cheap = [(ch, took) for ch, took in zip(channels, readers) if getattr(ch.link, "cheap_poll", False)]
+                dear = [(ch, took) for ch, took in zip(channels, readers) if not getattr(ch.link, "cheap_poll", False)]
+                if not cheap:
+                    cheap, dear = dear, []
+                next_dear = now
                 while True:
-                    for ch, took in zip(channels, readers):
+                    for ch, took in cheap:
                         if took():
                             if ready is not None:
                                 ready.append(ch)
                             return True
                     t = time.monotonic()
+                    if dear and t >= next_dear:
+                        next_dear = t + CHEAP_POLL_EVERY_S
+                        for ch, took in dear:
+                            if took():
+                                if ready is not None:
+                                    ready.append(ch)
+                                return True
                     if t >= spin_end:
                         break
                     if t >= next_yield:
@@ -645,14 +698,37 @@ def _wait(channels, timeout: float, spin_s: float, yield_every_s: float, ready: 
                         break
                     if time.monotonic() >= spin_end:
                         break
-        r, _, _ = select.select(fds, [], [], max(0.0, end - time.monotonic()))
+        r = _sleep(channels, fds, max(0.0, end - time.monotonic()))
     except InterruptedError:
         if ready is not None:
             ready.extend(channels)
         return True
     if r and ready is not None:
-        ready.extend(ch for ch in channels if not set(ch.filenos()).isdisjoint(r))
+        ready.extend(ch for ch in channels if _pending(ch) or not set(ch.filenos()).isdisjoint(r))
     return bool(r)
+
+
+def _sleep(channels, fds, timeout: float) -> list:
+    """``select`` on ``fds`` for at most ``timeout`` s, telling shared-memory links that this side
+    sleeps (so their producer rings the doorbell); the readable fds, or a marker list when a ring
+    already holds something."""
+    sleepers = [ch.link for ch in channels if hasattr(ch.link, "prepare_sleep")]
+    if not sleepers:
+        return select.select(fds, [], [], timeout)[0]
+    asleep = []
+    for link in sleepers:
+        if not link.prepare_sleep():
+            for other in asleep:
+                other.end_sleep(False)
+            return [None]
+        asleep.append(link)
+    r = None
+    try:
+        r = select.select(fds, [], [], timeout)[0]
+    finally:
+        for link in asleep:      # interrupted (r None): empty the doorbell anyway
+            link.end_sleep(r is None or not set(link.filenos()).isdisjoint(r))
+    return r or ([None] if any(link.pending() for link in asleep) else [])
 
 
 def wait_until(channels, deadline: float, spin_s: float = 0.0) -> bool:
@@ -671,10 +747,10 @@ def wait_until(channels, deadline: float, spin_s: float = 0.0) -> bool:
             if left <= 0.0:
                 return bool(fds) and bool(select.select(fds, [], [], 0.0)[0])
             if left > spin_s:
-                if select.select(fds, [], [], left - spin_s)[0] if fds else time.sleep(left - spin_s):
+                if _sleep(channels, fds, left - spin_s) if fds else time.sleep(left - spin_s):
                     return True
             else:
-                if fds and select.select(fds, [], [], 0.0)[0]:
+                if _taken(channels) or (fds and select.select(fds, [], [], 0.0)[0]):
                     return True
     except InterruptedError:
         return True
