@@ -76,15 +76,19 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None):
+def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None, gcs=None, extra=()):
     """``aero-twin vehicle`` as a subprocess on 127.0.0.1; yields the URL ``fly`` connects to.
 
-    On leaving it is terminated and must have exited 0 (its stderr is the assertion's message).
+    ``gcs``: the URL of a ground-station link (none by default); ``extra``: more options
+    (``--foxglove PORT``, ...). On leaving it is terminated and must have exited 0 (its stderr is
+    the assertion's message).
     """
     port = free_port()
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
-           "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--duration", "120", "--quiet"]
+           "--listen", f"udpin:127.0.0.1:{port}", "--duration", "120", "--quiet"]
+    cmd += ["--no-gcs"] if gcs is None else ["--gcs", gcs]
     cmd += ["--no-log"] if log is None else ["--log", str(log)]
+    cmd += [str(a) for a in extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
     try:
         yield f"udpout:127.0.0.1:{port}"

@@ -4,7 +4,9 @@
 
 - the vehicle's log rows (true and measured state, applied volts, disturbance, armed, failsafe,
   latency, lateness) as the topics and schemas of its MCAP log (:class:`LiveRecorder`), every step;
-- its MAVLink parameters as Foxglove parameters (:class:`~twin.io.live.tuning.ParamBridge`);
+- its MAVLink parameters as Foxglove parameters (:class:`~twin.io.live.tuning.ParamBridge`), and
+  those of the controller flying it, learned and set over MAVLink as ``controller/NAME``
+  (:class:`~twin.io.live.controller_params.ControllerParams`);
 - services ``arm``, ``disarm`` and ``reset`` (JSON request and response).
 
 Everything a client asks is carried out in the vehicle's own thread, between ticks (the vehicle
@@ -35,6 +37,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from twin.io.live.controller_params import ControllerParams
 from twin.io.live.mailbox import Mailbox, MailboxClosed
 from twin.io.live.recorder import LiveRecorder, TeeRecorder
 from twin.io.live.server import LiveServer
@@ -77,20 +80,28 @@ class VehicleLink:
     def __init__(self, vehicle, host: str, port: int, model_xml: str | None = None):
         self.vehicle = vehicle
         self.mailbox = Mailbox()
-        self.bridge = ParamBridge(vehicle.params, self.mailbox)
+        self.controller = ControllerParams(vehicle, self.mailbox, FOXGLOVE_ID,
+                                           publish=lambda values: self.bridge.publish(values),
+                                           status=lambda text, level: self.server.status(text, level))
+        self.bridge = ParamBridge(vehicle.params, self.mailbox, remote=self.controller)
         self.server = LiveServer(host, port, name="aero-twin vehicle", listener=self.bridge,
                                  services=self._services())
         self.bridge.live = self.server
         self.recorder = LiveRecorder(self.server, model_xml=model_xml)
         vehicle.recorder = TeeRecorder(vehicle.recorder, self.recorder) if vehicle.recorder else self.recorder
         vehicle.between_ticks.append(self._between_ticks)
+        vehicle.also_handle(mavlink.MAVLINK_MSG_ID_HEARTBEAT, self.controller.on_heartbeat)
+        vehicle.also_handle(mavlink.MAVLINK_MSG_ID_PARAM_VALUE, self.controller.on_param_value)
+        vehicle.also_handle(mavlink.MAVLINK_MSG_ID_STATUSTEXT, self.controller.on_statustext)
 
     def _between_ticks(self) -> None:
         self.mailbox.run_pending()
         self.bridge.poll_changes()
+        self.controller.tick()
 
     def close(self) -> None:
         self.mailbox.close("the vehicle has stopped")
+        self.controller.close()
         self.server.stop()
 
     # -- services ----------------------------------------------------------------------------------

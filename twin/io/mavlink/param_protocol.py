@@ -127,7 +127,8 @@ class ParamTable:
                                                    len(self.params), i)
 
 
-def _param_name(raw) -> str:
+def param_name(raw) -> str:
+    """A PARAM_* message's ``param_id`` as str (up to its first NUL; bytes or str as pymavlink gives it)."""
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
     return str(raw).split("\x00", 1)[0]
@@ -180,12 +181,12 @@ class ParamServer:
             if msg.param_index < len(self.table):
                 self.send(self.table.value_message(self.table.names()[msg.param_index]))
             return
-        name = _param_name(msg.param_id)
+        name = param_name(msg.param_id)
         if name in self.table:
             self.send(self.table.value_message(name))
 
     def _set(self, msg) -> None:
-        self.apply(_param_name(msg.param_id), float(msg.param_value))
+        self.apply(param_name(msg.param_id), float(msg.param_value))
 
     def apply(self, name: str, value: float) -> tuple[bool, str]:
         """A PARAM_SET of ``name`` to ``value``, from whichever link (MAVLink, or Foxglove through

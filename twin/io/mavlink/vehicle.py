@@ -163,6 +163,26 @@ class Vehicle:
         }
         self._reset_plant(None, rebuild=False)
 
+    def also_handle(self, msgid: int, handler: Callable) -> None:
+        """Also call ``handler(channel, frame)`` for every frame of ``msgid`` the vehicle acts on
+        (addressed to it, or broadcast such as HEARTBEAT, PARAM_VALUE, STATUSTEXT), after routing and
+        after the vehicle's own handler, in the vehicle's thread.
+
+        Where another front end listens to the links (:mod:`twin.io.live.controller_params` learns the
+        controller's parameters from what it broadcasts). Only frames of ``msgid`` pay for it; the
+        per-step command addressed to the vehicle and the PARAM_* requests its parameter server
+        answers never reach this table.
+        """
+        own = self._handlers.get(msgid)
+        if own is None:
+            self._handlers[msgid] = handler
+            return
+
+        def both(ch: Channel, frame: Frame) -> None:
+            own(ch, frame)
+            handler(ch, frame)
+        self._handlers[msgid] = both
+
     # -- outgoing ----------------------------------------------------------------------------------
     def broadcast(self, *msgs) -> None:
         """Send messages on every link."""
