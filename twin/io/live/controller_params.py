@@ -168,8 +168,8 @@ class ControllerParams:
         msg = frame.msg
         name, value = param_name(msg.param_id), float(msg.param_value)
         count, index = int(msg.param_count), int(msg.param_index)
-        if self._count is not None and count != self._count:
-            # another table behind the same ids (a new fly): learn it afresh
+        if self._count is not None and (count != self._count or self._names.get(index, name) != name):
+            # another table behind the same ids (a new fly, another controller): learn it afresh
             pending, controller = self._pending, self.controller
             self._forget()
             self.controller, self._pending, self._heard = controller, pending, self.clock()
