@@ -77,12 +77,14 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None, transport="udp"):
+def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None, cwd=None, gcs=None, extra=(),
+                    transport="udp"):
     """``aero-twin vehicle`` as a subprocess; yields the URL ``fly`` connects to.
 
-    ``transport``: ``udp`` (127.0.0.1, a free port) or ``shm`` (a shared-memory link of a fresh
-    name, yielded once the vehicle has created it). On leaving it is terminated and must have
-    exited 0 (its stderr is the assertion's message).
+    ``gcs``: the URL of a ground-station link (none by default); ``extra``: more options
+    (``--foxglove PORT``, ...); ``transport``: ``udp`` (127.0.0.1, a free port) or ``shm`` (a
+    shared-memory link of a fresh name, yielded once the vehicle has created it). On leaving it is
+    terminated and must have exited 0 (its stderr is the assertion's message).
     """
     if transport == "shm":
         name = f"test-{os.getpid()}-{time.monotonic_ns() % 10**9}"
@@ -91,8 +93,10 @@ def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None
         port = free_port()
         listen, connect = f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", backend, "--mode", mode, "--params", params,
-           "--listen", listen, "--no-gcs", "--duration", "120", "--quiet"]
+           "--listen", listen, "--duration", "120", "--quiet"]
+    cmd += ["--no-gcs"] if gcs is None else ["--gcs", gcs]
     cmd += ["--no-log"] if log is None else ["--log", str(log)]
+    cmd += [str(a) for a in extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
     try:
         if transport == "shm":
