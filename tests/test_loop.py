@@ -110,3 +110,62 @@ def test_the_plant_computes_accel_only_for_a_controller_that_reads_it():
     plant.report_accel = False
     run_loop(plant, ConstantVolts([1.0, 0.5]), REF, 0.05)   # says nothing: the plant is left as it is
     assert plant.report_accel is False
+
+
+class _SplitPlant:
+    """An analytic plant whose step comes in two halves, as a vehicle over MAVLink does
+    (:meth:`twin.io.mavlink.remote_plant.RemotePlant.send_step`)."""
+
+    def __init__(self, plant):
+        self.plant, self.sent = plant, None
+        self.control_period, self.v_max = plant.control_period, plant.v_max
+
+    def reset(self, x0=None):
+        return self.plant.reset(x0)
+
+    def send_step(self, volts):
+        assert self.sent is None, "two sends without a receive"
+        self.sent = np.array(volts)
+
+    def receive_step(self):
+        v, self.sent = self.sent, None
+        return self.plant.step(v)
+
+    def step(self, volts):  # pragma: no cover - the loop must use the two halves
+        raise AssertionError("the loop stepped a split plant in one call")
+
+
+class ReusingController:
+    """A PD law that hands back the same output array and internals dict every period, mutated."""
+
+    name = "reusing"
+
+    def __init__(self):
+        self.out, self.info = np.zeros(2), {"e_theta": 0.0}
+
+    def reset(self):
+        pass
+
+    def update(self, t, m, ref):
+        r, r_dot, _ = ref
+        self.out[:] = 40.0 * (r - m.angles) + 10.0 * (r_dot - m.rates)
+        self.info["e_theta"] = float(r[0] - m.angles[0])
+        return self.out
+
+    def internals(self):
+        return self.info
+
+
+def test_a_split_plant_records_the_same_rows_as_a_plain_one_with_the_record_a_period_later():
+    # The split loop records period k while the plant computes k + 1: a controller that reuses its
+    # output and internals must still have period k's values in row k.
+    p = params.load("paper")
+    ref = Reference(AxisSignal("cos", 0.2, 2.0), AxisSignal("sin", 0.5, 0.5))
+    plain = run_loop(AnalyticPlant(p), ReusingController(), ref, 0.3, initial_state=[0.1, 0.0, 0.0, 0.0],
+                     engine="python")
+    split = run_loop(_SplitPlant(AnalyticPlant(p)), ReusingController(), ref, 0.3,
+                     initial_state=[0.1, 0.0, 0.0, 0.0], engine="python")
+    a, b = plain.recording, split.recording
+    assert a.channels == b.channels and a.data.shape == b.data.shape == (300, len(a.channels))
+    np.testing.assert_array_equal(a.data, b.data)
+    assert np.ptp(a["ctrl.e_theta"]) > 0.003 and np.ptp(a["v_cmd_p"]) > 0.3

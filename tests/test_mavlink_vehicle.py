@@ -423,3 +423,49 @@ def test_a_new_controller_takes_over_a_vehicle_left_armed():
             plant.close()
             ch.close()
         assert res.completed and veh.stats.steps == 50 and not veh.armed
+
+
+@pytest.mark.parametrize("kind, realism", [
+    ("mujoco", None),
+    ("mujoco", "realistic"),
+    ("analytic", "realistic"),
+])
+def test_the_compiled_plant_step_gives_the_python_plants_measurements(kind, realism):
+    # The vehicle steps its plant through the compiled loop's C (twin.sim.kernel.stepper); every
+    # field of every measurement must be the Python plant's, through a disturbance switched on by
+    # time, one changed between steps (as DIST_* parameters do), MEAS_ACCEL turned off and a reset.
+    from twin.plants.base import Disturbance
+    from twin.plants.sensors import Realism
+    from twin.sim.kernel.stepper import CompiledPlant
+    real = Realism(encoder_counts=(2048, 4096), rate_from_encoder=True, noise_std_rad=1e-3, seed=7,
+                   rotor_tau_s=0.01) if realism else Realism()
+    dist = Disturbance("acceleration", 0.5, -0.3, start_s=0.05)
+
+    def plant():
+        return make_plant(kind, PAPER, control_period=1e-3, disturbance=dist, realism=real)
+    py, c = plant(), CompiledPlant(plant())
+    assert c.engine == "compiled" and c.name == py.name and c.params == py.params
+    rng = np.random.default_rng(3)
+    for x0 in ([0.1, -0.2, 0.0, 0.0], [0.0, 0.3, 0.5, -0.1]):
+        a, b = py.reset(x0), c.reset(x0)
+        np.testing.assert_array_equal(a.angles, b.angles)
+        for k in range(300):
+            if k == 150:
+                for p in (py, c):
+                    p.disturbance = Disturbance("torque", 0.02, 0.01)
+            if k == 220:
+                for p in (py, c):
+                    p.report_accel = False
+            v = rng.uniform(-24, 24, 2)
+            a, b = py.step(v), c.step(v)
+            assert a.t == b.t
+            for f in ("angles", "rates", "state", "volts", "accel", "disturbance", "rotor_speeds"):
+                x, y = getattr(a, f), getattr(b, f)
+                assert (x is None) == (y is None), f
+                if x is not None:
+                    np.testing.assert_allclose(x, y, rtol=0, atol=1e-12, err_msg=f"{f} at step {k}")
+        for p in (py, c):
+            p.report_accel = True
+    assert np.any(a.disturbance != 0.0)
+    c.close()
+    py.close()

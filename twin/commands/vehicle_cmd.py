@@ -19,6 +19,7 @@ from twin.io.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEA
 
 BACKENDS = ("twin", "mujoco", "analytic", "quanser")
 DEFAULT_LISTEN = "udpin:127.0.0.1:14560"
+ENGINES = ("auto", "compiled", "python")
 DEFAULT_GCS = "udpout:127.0.0.1:14550"
 
 
@@ -58,6 +59,10 @@ def register(sub) -> None:
                    help=f"the simulated plant's parameters: {', '.join(paramsets.BUILTIN)} or a TOML file "
                         "(default: %(default)s)")
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="control rate (default: %(default)s)")
+    p.add_argument("--engine", default="auto", choices=ENGINES,
+                   help="who steps a simulated plant: the compiled loop's C (one ctypes call a step; the same "
+                        "measurements bit for bit), Python, or auto: compiled where it can (not the analytic "
+                        "stand model) (default: %(default)s)")
     p.add_argument("--cmd-timeout", type=float, default=DEFAULT_COMMAND_TIMEOUT_S, metavar="S",
                    help="command watchdog in realtime mode (default: %(default)s s)")
     p.add_argument("--hb-timeout", type=float, default=DEFAULT_HEARTBEAT_TIMEOUT_S, metavar="S",
@@ -106,8 +111,12 @@ def plant_factory(args):
     true_params = paramsets.load(args.params)
     make_plant(kind, true_params, control_period=dt).close()     # fail now, in one sentence, if it cannot be built
 
+    from twin.sim.kernel.stepper import compiled_or_python
+    compiled_or_python(make_plant(kind, true_params, control_period=dt), args.engine)[0].close()  # refuse now
+
     def factory(disturbance, realism):
-        return make_plant(kind, true_params, control_period=dt, disturbance=disturbance, realism=realism)
+        plant = make_plant(kind, true_params, control_period=dt, disturbance=disturbance, realism=realism)
+        return compiled_or_python(plant, args.engine)[0]
     return factory, True
 
 
@@ -205,7 +214,8 @@ def main(args) -> int:
                 raise UserError(f"--gcs-rate: {why}.")
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
         if not args.quiet:
-            print(f"vehicle: {args.backend} ({args.params if simulated else args.card}) {args.mode} at "
+            engine = f", {getattr(vehicle.plant, 'engine', 'python')} steps" if simulated else ""
+            print(f"vehicle: {args.backend} ({args.params if simulated else args.card}{engine}) {args.mode} at "
                   f"{args.rate:g} Hz; controller on {args.listen}; ground stations on "
                   f"{', '.join(gcs_urls) or 'none'}{'; signed control link' if key else ''}; "
                   f"log {mcap_path if mcap_path is not None else 'off'}", file=sys.stderr, flush=True)
@@ -219,7 +229,8 @@ def main(args) -> int:
         for ch in channels + links:
             ch.close()
     if args.stats_json:
-        write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate)
+        write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate,
+                    plant_engine=getattr(vehicle.plant, "engine", "python") if simulated else None)
     if not args.quiet:
         pct = stats.percentiles()
         lat = pct["latency"]

@@ -196,6 +196,9 @@ def closed_loop_steps(plant, controller, reference, m, n: int, on_step, progress
     """
     dt = plant.control_period
     every = max(1, n // 100)
+    if hasattr(plant, "send_step"):
+        _split_steps(plant, controller, reference, m, n, on_step, progress, dt, every)
+        return
     for k in range(n):
         t = k * dt
         ref = reference.at(t)
@@ -206,6 +209,33 @@ def closed_loop_steps(plant, controller, reference, m, n: int, on_step, progress
         m = m_next
         if progress is not None and k % every == 0:
             progress(k / n)
+
+
+def _split_steps(plant, controller, reference, m, n, on_step, progress, dt, every) -> None:
+    """:func:`closed_loop_steps` for a plant whose step is sent and received in two halves (a vehicle
+    over MAVLink, :meth:`~twin.io.mavlink.remote_plant.RemotePlant.send_step`): the same periods and
+    the same calls of ``on_step``, in the same order, but each period's ``on_step`` (and the next
+    period's reference) runs while the plant computes the next one, off a lockstep step's
+    critical path. A period whose step fails is not recorded, as in the plain loop; the one before
+    it is.
+    """
+    previous = None
+    ref = reference.at(0.0)
+    for k in range(n):
+        t = k * dt
+        v_cmd = np.array(controller.update(t, m, ref), dtype=float)      # a copy: recorded a period later
+        internals = dict(controller.internals())
+        plant.send_step(v_cmd)
+        if previous is not None:
+            on_step(*previous)
+        ref_next = reference.at((k + 1) * dt)
+        m_next = plant.receive_step()
+        previous = (k, t, m, ref, v_cmd, internals, m_next)
+        m, ref = m_next, ref_next
+        if progress is not None and k % every == 0:
+            progress(k / n)
+    if previous is not None:
+        on_step(*previous)
 
 
 def _run_python(plant, controller, reference, m, n: int, n_columns: int, recorders, progress) -> None:

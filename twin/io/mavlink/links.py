@@ -623,6 +623,18 @@ class SpinPolicy:
         self.typical_s[kind] = old + self.smoothing * (min(waited_s, 2.0 * old) - old)
 
 
+#: How often a lockstep wait on a shared-memory link tries the kind not chosen (:class:`SpinPolicy`):
+#: there a trial sleep costs the peer a doorbell (a system call) and this side a wake-up, 50-80 us
+#: on a 2-core VM; one in 256 still notices a change of load within ~30 ms at 8x real time.
+SHM_EXPLORE_EVERY = 256
+
+
+def lockstep_policy(channel) -> SpinPolicy:
+    """The waiting policy of a lockstep side whose peer answers on ``channel``."""
+    shm = getattr(channel.link, "cheap_poll", False)
+    return SpinPolicy(LOCKSTEP_SPIN_S, explore_every=SHM_EXPLORE_EVERY if shm else 64)
+
+
 def wait(channels, timeout: float, spin_s: float | SpinPolicy = 0.0, ready: list | None = None) -> bool:
     """Block until one of ``channels`` has something to read, or ``timeout`` seconds pass.
 

@@ -33,7 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
-from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait
+from twin.io.mavlink.links import MAX_READS_PER_CALL, Channel, lockstep_policy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
@@ -110,7 +110,7 @@ class RemotePlant:
         #: Rows of ``(step, *CONTROLLER_PHASES)`` (``time.monotonic_ns()``) when tracing, else None.
         self.phases: list | None = [] if trace_phases else None
         self._meas_rx: dict[int, int] = {}
-        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
+        self._spin = lockstep_policy(channel)
         if trace_phases and hasattr(channel.link, "stamp_rx"):
             channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}
@@ -124,6 +124,7 @@ class RemotePlant:
         self._expect_armed = False
         self._k = 0
         self._last: tuple[Measurement, int, float] | None = None   # (m, stamp, arrival)
+        self._sending = None        # (command, sent at, trace stamps) between send_step and receive_step
         #: The newest measurement received, armed or not, and its arrival time (s, ``clock``): what
         #: a caller watching a disarmed stand come to rest reads (:mod:`twin.envs.stand`).
         self.newest: tuple[Measurement, float] | None = None
@@ -373,6 +374,16 @@ class RemotePlant:
         return min(armed) if armed else None
 
     def step(self, volts) -> Measurement:
+        self.send_step(volts)
+        return self.receive_step()
+
+    def send_step(self, volts) -> None:
+        """The first half of :meth:`step`: send the command answering the last measurement.
+
+        :func:`twin.sim.loop.closed_loop_steps` calls the two halves itself and records the
+        previous step in between, while the vehicle steps (the record is off the critical path of a
+        lockstep step); :meth:`receive_step` must follow before the next send.
+        """
         if self._last is None:
             raise RuntimeError("RemotePlant.step called before reset")
         m_prev, stamp, arrival = self._last
@@ -382,24 +393,33 @@ class RemotePlant:
         cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
         sent = self.clock()
         self.stats.compute_s.append(sent - arrival)
-        want = self._k + 1
         if trace is None:
             self._send(cmd)
+            self._sending = (cmd, sent, None)
         else:
             buf = self.channel.pack(cmd)
             encoded = time.monotonic_ns()
             self.channel.write(buf)
-            written = time.monotonic_ns()
+            self._sending = (cmd, sent, (called, encoded, time.monotonic_ns()))
+
+    def receive_step(self) -> Measurement:
+        """The second half of :meth:`step`: the measurement of the next step (see :meth:`send_step`)."""
+        cmd, sent, stamps = self._sending
+        self._sending = None
+        want = self._k + 1
         if self.mode == "lockstep":
-            got = self._await(lambda: self._meas.get(want), self.give_up_s, f"measurement of step {want}",
-                              resend=self._resender(cmd), first_wait=True)
+            meas = self._meas
+            got = meas.get(want)
+            if got is None:
+                got = self._await(lambda: meas.get(want), self.give_up_s, f"measurement of step {want}",
+                                  resend=self._resender(cmd), first_wait=True)
             self.stats.round_trip_s.append(self.clock() - sent)
-            if trace is not None:
-                trace.append((want, called, encoded, written, self._meas_rx.pop(want, 0), time.monotonic_ns()))
+            if stamps is not None:
+                self.phases.append((want, *stamps, self._meas_rx.pop(want, 0), time.monotonic_ns()))
                 if len(self._meas_rx) > 64:
                     self._meas_rx.clear()
         else:
-            got = self._realtime_wait(want, arrival)
+            got = self._realtime_wait(want, self._last[2])
         m, flags, new_stamp, new_arrival = got
         self._meas.pop(want, None)
         if not flags & P.FLAG_ARMED:

@@ -117,7 +117,8 @@ def identity_of(v) -> VehicleIdentity:
 def identity_log_meta(v) -> dict:
     """What vehicle ``v``'s own log says of its plant: backend, parameter set and values (docs/mavlink.md §5)."""
     ident = identity_of(v).meta()
-    return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"]}
+    return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"],
+            "plant_engine": getattr(v.plant, "engine", "python") if v.simulated else None}
 
 
 def read_identity(values: dict[str, float]) -> VehicleIdentity:

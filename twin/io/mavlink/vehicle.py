@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.frames import Frame
-from twin.io.mavlink.links import LOCKSTEP_SPIN_S, MAX_READS_PER_CALL, Channel, SpinPolicy, wait, wait_until
+from twin.io.mavlink.links import MAX_READS_PER_CALL, Channel, lockstep_policy, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
 from twin.io.mavlink.router import Router
 from twin.io.mavlink.settings import identity_log_meta, vehicle_table
@@ -132,7 +132,7 @@ class Vehicle:
             if hasattr(control.link, "stamp_rx"):
                 control.link.stamp_rx = True
         self._phase_head = None      # (step, received, decoded) of the step being traced
-        self._spin = SpinPolicy(LOCKSTEP_SPIN_S)
+        self._spin = lockstep_policy(control)
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
