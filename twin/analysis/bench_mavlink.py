@@ -504,7 +504,7 @@ def summary_lines(doc: dict) -> list[str]:
     lines = []
     ls = doc.get("lockstep")
     if ls:
-        lines.append(f"lockstep: {ls['realtime_factor']:.2f}x real time at {ls['rate_hz']:g} Hz "
+        lines.append(f"lockstep over {ls.get('transport', 'udp')}: {ls['realtime_factor']:.2f}x real time at {ls['rate_hz']:g} Hz "
                      f"(target {TARGET_FACTOR:g}); floor {ls['mavlink_lockstep_floor_us']:.1f} us "
                      f"(raw UDP round trip, {ls['floor']['before']['floor_mode']}), bridge "
                      f"{ls['bridge_us_per_step']:.1f} us a step (budget {FLOOR_BUDGET:g}x the floor)")

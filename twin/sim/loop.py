@@ -216,16 +216,16 @@ def _split_steps(plant, controller, reference, m, n, on_step, progress, dt, ever
     over MAVLink, :meth:`~twin.io.mavlink.remote_plant.RemotePlant.send_step`): the same periods and
     the same calls of ``on_step``, in the same order, but each period's ``on_step`` (and the next
     period's reference) runs while the plant computes the next one, off a lockstep step's
-    critical path. A period whose step fails is not recorded, as in the plain loop; the one before
-    it is.
+    critical path (as is reading the controller's internals). A period whose step fails is not
+    recorded, as in the plain loop; the one before it is.
     """
     previous = None
     ref = reference.at(0.0)
     for k in range(n):
         t = k * dt
         v_cmd = np.array(controller.update(t, m, ref), dtype=float)      # a copy: recorded a period later
-        internals = dict(controller.internals())
         plant.send_step(v_cmd)
+        internals = dict(controller.internals())      # the report of the update above, read after the send
         if previous is not None:
             on_step(*previous)
         ref_next = reference.at((k + 1) * dt)

@@ -684,6 +684,13 @@ def _wait(channels, timeout: float, spin_s: float, yield_every_s: float, ready: 
                 dear = [(ch, took) for ch, took in zip(channels, readers) if not getattr(ch.link, "cheap_poll", False)]
                 if not cheap:
                     cheap, dear = dear, []
+                elif len(cheap) == 1 and not dear and yield_every_s == math.inf:
+                    # one shared-memory link alone (a lockstep side): its own tight loop
+                    if cheap[0][0].link.spin(spin_end):
+                        if ready is not None:
+                            ready.append(cheap[0][0])
+                        return True
+                    cheap = []
                 next_dear = now
                 while True:
                     for ch, took in cheap:

@@ -38,6 +38,7 @@ from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
+_MEASUREMENT_ID = mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS)
 
@@ -165,10 +166,15 @@ class RemotePlant:
         # Lockstep: one datagram a poll (every loop here waits again first, and a lockstep vehicle
         # sends only when stepped, so there is no backlog to drain); otherwise (connecting, the
         # realtime stream of two datagrams a tick) everything waiting.
+        vs, vc = self.vehicle
         for frame in self.channel.receive(1 if self.mode == "lockstep" else MAX_READS_PER_CALL):
+            if frame.msgid == _MEASUREMENT_ID:        # the per-step message: never a parameter message
+                if frame.sysid == vs and frame.compid == vc:
+                    self._on_measurement(frame.msg)
+                continue
             if self.server.handle(frame):
                 continue
-            if (frame.sysid, frame.compid) != self.vehicle:
+            if frame.sysid != vs or frame.compid != vc:
                 continue
             h = self._handlers.get(frame.msgid)
             if h is not None:
@@ -183,7 +189,8 @@ class RemotePlant:
         if stamp < self._min_stamp:
             self.stats.stale += 1          # from before the last reset
             return
-        step, m, flags = P.read_measurement(msg, self.control_period if math.isfinite(self.control_period) else 0.0)
+        period = self.control_period
+        step, m, flags = P.read_measurement(msg, period if period == period else 0.0)    # NaN until connected
         self._meas[step] = (m, flags, stamp, self.clock())
         if stamp >= self._max_stamp:
             self.newest = (m, self._meas[step][3])
@@ -408,11 +415,9 @@ class RemotePlant:
         self._sending = None
         want = self._k + 1
         if self.mode == "lockstep":
-            meas = self._meas
-            got = meas.get(want)
+            got = self._meas.get(want)
             if got is None:
-                got = self._await(lambda: meas.get(want), self.give_up_s, f"measurement of step {want}",
-                                  resend=self._resender(cmd), first_wait=True)
+                got = self._await_measurement(want, cmd)
             self.stats.round_trip_s.append(self.clock() - sent)
             if stamps is not None:
                 self.phases.append((want, *stamps, self._meas_rx.pop(want, 0), time.monotonic_ns()))
@@ -431,6 +436,29 @@ class RemotePlant:
         self._last = (m, new_stamp, new_arrival)
         self.stats.steps += 1
         return m
+
+    def _await_measurement(self, want: int, cmd):
+        """Lockstep: wait for the measurement of step ``want``, resending ``cmd`` every ``resend_s``
+        (:meth:`_await`, written out for the one wait of every step)."""
+        clock, meas, channels, spin = self.clock, self._meas, [self.channel], self._spin
+        start = clock()
+        next_resend = start + self.resend_s
+        nap = min(self.resend_s, 0.05)
+        wait(channels, nap, spin)
+        while True:
+            self.poll()
+            got = meas.get(want)
+            if got is not None:
+                return got
+            now = clock()
+            if now - start > self.give_up_s:
+                raise VehicleStopped(f"no measurement of step {want} from the vehicle on "
+                                     f"{self.channel.link.spec.url} within {self.give_up_s:g} s.")
+            if now >= next_resend:
+                self.stats.resent += 1
+                self._send(cmd)
+                next_resend = now + self.resend_s
+            wait(channels, nap, spin)
 
     def _resender(self, cmd):
         def resend():

@@ -111,6 +111,9 @@ class ShmLink:
     stream = False
     #: Polling it costs no system call (:func:`twin.io.mavlink.links.wait` polls it every turn of a spin).
     cheap_poll = True
+    #: Only a controller attaches, one at a time: the vehicle sends no ground-station telemetry
+    #: (ATTITUDE, ACTUATOR_OUTPUT_STATUS) on it, which a controller would only skip.
+    controller_only = True
 
     def __init__(self, spec, serve: bool):
         self.spec = spec
@@ -242,6 +245,20 @@ class ShmLink:
     def try_read(self) -> bool:
         """True if a write is waiting (for :func:`~twin.io.mavlink.links.wait`'s busy-poll); nothing is taken."""
         return _U64.unpack_from(self.mm, self._rx_head)[0] != self._tail
+
+    def spin(self, until: float) -> bool:
+        """Busy-poll the ring until something is in it (True) or the monotonic time ``until`` (False).
+
+        The loop a lockstep side waits in when this is its only link (:func:`~twin.io.mavlink.links.wait`):
+        32 looks at the head between two looks at the clock.
+        """
+        unpack, mm, head, tail, clock = _U64.unpack_from, self.mm, self._rx_head, self._tail, time.monotonic
+        while True:
+            for _ in range(32):
+                if unpack(mm, head)[0] != tail:
+                    return True
+            if clock() >= until:
+                return False
 
     def read(self, limit: int = 256) -> list[tuple]:
         """Writes waiting, at most ``limit``, as ``(None, bytes)``, oldest first."""

@@ -122,6 +122,8 @@ class Vehicle:
         self.gcs = list(gcs)
         self.channels = [control, *self.gcs]
         self.router = Router(self.channels, P.VEHICLE_ID)
+        #: Where ATTITUDE and ACTUATOR_OUTPUT_STATUS go: every link a ground station may read.
+        self._telemetry = [ch for ch in self.channels if not getattr(ch.link, "controller_only", False)]
         self.watchdog = CommandWatchdog(command_timeout_s)
         self.heartbeat = HeartbeatMonitor(heartbeat_timeout_s)
         self.gcs_rate_hz = 1.0 / self.control_period
@@ -251,7 +253,8 @@ class Vehicle:
         AERO_MEAS, which the controller is waiting for, goes out alone and first. ATTITUDE and
         ACTUATOR_OUTPUT_STATUS, the standard view of the same sample, follow in a second datagram
         at GCS_RATE (wall clock; by default the control rate, so every tick in realtime) on every
-        link, the control link included: ``fly`` reads AERO_MEAS only, and in lockstep, many times
+        link, the control link included unless it is a shared-memory link (only a controller
+        attaches there): ``fly`` reads AERO_MEAS only, and in lockstep, many times
         faster than real time, telemetry every step would cost both processes a datagram a step
         for a rate no ground station shows.
         """
@@ -272,10 +275,11 @@ class Vehicle:
                 self._sent_at.popitem(last=False)
         if self.gcs_rate_hz <= 0 or now - self._last_gcs_telemetry >= 0.999 / self.gcs_rate_hz:
             self._last_gcs_telemetry = now
-            att = P.attitude_message(self._time_boot_ms(), m)
-            act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
-            for ch in self.channels:
-                ch.send(att, act)
+            if self._telemetry:
+                att = P.attitude_message(self._time_boot_ms(), m)
+                act = P.actuator_message(stamp, m.volts if m.volts is not None else np.zeros(2))
+                for ch in self._telemetry:
+                    ch.send(att, act)
         if head is not None:
             self._phase_head = None
             self.stats.phases.append((*head, encoded, sent, time.monotonic_ns()))
@@ -514,8 +518,8 @@ class Vehicle:
                 # and would forward it nowhere (Router.destinations), the parameter server handles
                 # only PARAM_* messages; straight to the handler. Any other target takes the general
                 # path (routed to the other links as the routing rules say).
-                self.router.learn(ch, frame)
                 self._on_command(ch, frame)
+                self.router.learn(ch, frame)      # after: the measurement is already on its way
                 return
         self.router.route(ch, frame)
         if not Router.is_for(frame, P.VEHICLE_ID):
