@@ -381,6 +381,23 @@ _new_float_array = object.__new__
 _ACTUATOR_EXTRA = bytes((mavlink.MAVLink_set_actuator_control_target_message.crc_extra,))
 _FLOAT_ARRAY_EXTRA = bytes((mavlink.MAVLink_debug_float_array_message.crc_extra,))
 
+def lone_payload(data, msgid: int):
+    """The payload of ``data`` if it is exactly one unsigned MAVLink 2 frame of ``msgid`` (one of the
+    two per-step messages) with a right checksum, else None.
+
+    The lockstep sides take their one datagram a step this way
+    (:meth:`twin.io.mavlink.links.Channel.receive_one`): no :class:`Frame`, no message object. As
+    pymavlink keeps it, the payload may be shorter than the message (MAVLink 2 trims trailing zeros).
+    """
+    n = len(data)
+    if n < 12 or data[0] != STX_V2 or data[2] != 0 or n != 12 + data[1] or \
+            (data[7] | (data[8] << 8) | (data[9] << 16)) != msgid:
+        return None
+    if (data[n - 2] | (data[n - 1] << 8)) != _crc16(data[1:n - 2] + _LONE_EXTRA[msgid]):
+        return None
+    return data[10:n - 2]
+
+
 _FAST_DECODE = {
     mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: _decode_actuator_target,
     mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: _decode_float_array,
@@ -485,3 +502,5 @@ def clamp_f32(x: float) -> float:
     if x < -_F32_MAX:
         return float("-inf")
     return float(x)
+
+_LONE_EXTRA = {msgid: bytes((crc_extra(msgid),)) for msgid in _FAST_DECODE}

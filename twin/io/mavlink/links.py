@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import signing
-from twin.io.mavlink.frames import Frame, FrameParser
+from twin.io.mavlink.frames import Frame, FrameParser, lone_payload
 
 #: Datagrams read from one socket per receive call at most, so one flooding peer cannot starve the loop.
 MAX_READS_PER_CALL = 256
@@ -484,6 +484,32 @@ class Channel:
                 if self.verifier is not None and not self.verifier.accept(f):
                     continue
                 out.append(f)
+        if out:
+            self.counters.received += len(out)
+            self.last_receive = time.monotonic()
+        return out
+
+    def receive_one(self, msgid: int, handler) -> list[Frame]:
+        """At most one datagram; if it is exactly one unsigned frame of ``msgid`` (:func:`frames.lone_payload`)
+        and ``handler(payload, sysid, compid)`` returns True, it has been handled: nothing is returned.
+
+        The lockstep sides' per-step read (the command, AERO_MEAS): the same checks and counters as
+        :meth:`receive`, without a Frame or a message object. Anything else (another message, a
+        signed link, what the handler declines) comes back as :meth:`receive` would return it.
+        """
+        got = self.link.read(1)
+        if not got:
+            return []
+        source, chunk = got[0]
+        if source is None and self.verifier is None:
+            payload = lone_payload(chunk, msgid)
+            if payload is not None and handler(payload, chunk[5], chunk[6]):
+                self.parser.counters.frames += 1
+                self.counters.received += 1
+                self.last_receive = time.monotonic()
+                return []
+        parser = self.parser if source is None else self._stream_parser(source)
+        out = [f for f in parser.feed(chunk) if self.verifier is None or self.verifier.accept(f)]
         if out:
             self.counters.received += len(out)
             self.last_receive = time.monotonic()

@@ -94,6 +94,7 @@ _MEAS_HI = struct.Struct(f"<{_MEAS_N}f")          # the values rounded to float3
 _MEAS_PAIRS = struct.Struct(f"<{2 * _MEAS_N}f")   # (hi, lo) per value, in MEAS_LAYOUT order
 _MEAS_PAD = b"\0" * (_MEAS_HEAD.size + _MEAS_PAIRS.size)
 _MEAS_LEN = len(_MEAS_PAD)
+_MEAS_NAME_FIELD = _MEAS_NAME.ljust(10, b"\0")       # char[10] as it is on the wire
 
 
 def measurement_message(step: int, m: Measurement, time_usec: int, flags: int) -> Prepacked:
@@ -129,12 +130,37 @@ def read_measurement(msg, control_period: float) -> tuple[int, Measurement, int]
     """``(step, Measurement, flags)`` from an AERO_MEAS message; ``t = step * control_period``."""
     raw = getattr(msg, "payload_v2", None)    # set by twin.io.mavlink.frames' decoder: the payload bytes
     if raw is not None and len(raw) >= _MEAS_HEAD.size:
-        # Straight from the payload bytes (zero-extended as MAVLink 2 trims trailing zeros).
-        if len(raw) < _MEAS_LEN:
-            raw = bytes(raw) + _MEAS_PAD[len(raw):]
-        d = _MEAS_PAIRS.unpack_from(raw, _MEAS_HEAD.size)
-    else:
-        d = [float(x) for x in msg.data[:2 * _MEAS_N]]
+        return _measurement_of(_meas_pairs(raw), control_period)
+    return _measurement_of([float(x) for x in msg.data[:2 * _MEAS_N]], control_period)
+
+
+def measurement_payload(payload: bytes) -> tuple[int, tuple] | None:
+    """``(time_usec, pairs)`` of a DEBUG_FLOAT_ARRAY payload named AERO_MEAS, else None (another array).
+
+    For :func:`read_measurement_pairs`; the lockstep controller reads its measurement so
+    (:func:`twin.io.mavlink.frames.lone_payload`), the same bytes :func:`read_measurement` reads.
+    """
+    if len(payload) < _MEAS_LEN:
+        payload = bytes(payload) + _MEAS_PAD[len(payload):]
+    time_usec, _, name = _MEAS_HEAD.unpack_from(payload)
+    if name != _MEAS_NAME_FIELD:
+        return None
+    return time_usec, _MEAS_PAIRS.unpack_from(payload, _MEAS_HEAD.size)
+
+
+def read_measurement_pairs(pairs, control_period: float) -> tuple[int, Measurement, int]:
+    """:func:`read_measurement` of the (hi, lo) floats :func:`measurement_payload` gave."""
+    return _measurement_of(pairs, control_period)
+
+
+def _meas_pairs(raw) -> tuple:
+    # Straight from the payload bytes (zero-extended as MAVLink 2 trims trailing zeros).
+    if len(raw) < _MEAS_LEN:
+        raw = bytes(raw) + _MEAS_PAD[len(raw):]
+    return _MEAS_PAIRS.unpack_from(raw, _MEAS_HEAD.size)
+
+
+def _measurement_of(d, control_period: float) -> tuple[int, Measurement, int]:
     # float32 values summed in double (join_double), on Python floats: a NumPy round trip for 16
     # numbers costs more than the sums.
     s = list(map(_add, d[0::2], d[1::2]))
@@ -243,9 +269,14 @@ def read_command(msg) -> np.ndarray:
         For a group other than 0, any non-finite control, ``|u| > 1``, remainders too large to be
         remainders, or anything in controls[4..7].
     """
-    if msg.group_mlx != 0:
-        raise CommandRejected("bad_group", f"actuator control group {msg.group_mlx} (only group 0 drives the rotors)")
-    c = msg.controls
+    return read_controls(msg.group_mlx, msg.controls)
+
+
+def read_controls(group: int, c) -> np.ndarray:
+    """:func:`read_command` of a command's group and eight controls (the lockstep vehicle reads
+    them straight from the payload, :func:`command_payload`)."""
+    if group != 0:
+        raise CommandRejected("bad_group", f"actuator control group {group} (only group 0 drives the rotors)")
     # A sum of eight float32 values cannot overflow a double, so it is finite exactly when all of them are.
     if not math.isfinite(sum(c)):
         raise CommandRejected("non_finite", "a non-finite actuator control")
@@ -255,6 +286,18 @@ def read_command(msg) -> np.ndarray:
     if abs(u0) > 1.0 or abs(u1) > 1.0:
         raise CommandRejected("out_of_range", f"actuator controls [{u0:g}, {u1:g}] outside [-1, 1]")
     return np.array([u0, u1])
+
+
+_COMMAND_PAD = bytes(_COMMAND.size)
+
+
+def command_payload(payload: bytes) -> tuple:
+    """``(time_usec, controls[8], group_mlx, target_system, target_component)`` of a
+    SET_ACTUATOR_CONTROL_TARGET payload (zero-extended as MAVLink 2 trims trailing zeros)."""
+    if len(payload) < _COMMAND.size:
+        payload = bytes(payload) + _COMMAND_PAD[len(payload):]
+    t = _COMMAND.unpack(payload)
+    return t[0], t[1:9], t[9], t[10], t[11]
 
 
 # -- commands (COMMAND_LONG) ---------------------------------------------------------------------

@@ -167,7 +167,11 @@ class RemotePlant:
         # sends only when stepped, so there is no backlog to drain); otherwise (connecting, the
         # realtime stream of two datagrams a tick) everything waiting.
         vs, vc = self.vehicle
-        for frame in self.channel.receive(1 if self.mode == "lockstep" else MAX_READS_PER_CALL):
+        if self.mode == "lockstep":
+            frames = self.channel.receive_one(_MEASUREMENT_ID, self._on_measurement_payload)
+        else:
+            frames = self.channel.receive(MAX_READS_PER_CALL)
+        for frame in frames:
             if frame.msgid == _MEASUREMENT_ID:        # the per-step message: never a parameter message
                 if frame.sysid == vs and frame.compid == vc:
                     self._on_measurement(frame.msg)
@@ -185,15 +189,38 @@ class RemotePlant:
         if not P.is_measurement(msg):
             return
         stamp = int(msg.time_usec)
-        self._max_stamp = max(self._max_stamp, stamp)
+        if self._fresh(stamp):
+            period = self.control_period
+            self._keep(stamp, *P.read_measurement(msg, period if period == period else 0.0))   # NaN until connected
+
+    def _on_measurement_payload(self, payload, sysid: int, compid: int) -> bool:
+        """The lockstep read of AERO_MEAS (:meth:`~twin.io.mavlink.links.Channel.receive_one`); False
+        for anything else (another sender, another array), which then takes the general path."""
+        if sysid != self.vehicle[0] or compid != self.vehicle[1]:
+            return False
+        got = P.measurement_payload(payload)
+        if got is None:
+            return False
+        stamp, pairs = got
+        if self._fresh(stamp):
+            period = self.control_period
+            self._keep(stamp, *P.read_measurement_pairs(pairs, period if period == period else 0.0))
+        return True
+
+    def _fresh(self, stamp: int) -> bool:
+        """Note a measurement's stamp; False (counted stale) if it is from before the last reset."""
+        if stamp > self._max_stamp:
+            self._max_stamp = stamp
         if stamp < self._min_stamp:
-            self.stats.stale += 1          # from before the last reset
-            return
-        period = self.control_period
-        step, m, flags = P.read_measurement(msg, period if period == period else 0.0)    # NaN until connected
-        self._meas[step] = (m, flags, stamp, self.clock())
+            self.stats.stale += 1
+            return False
+        return True
+
+    def _keep(self, stamp: int, step: int, m: Measurement, flags: int) -> None:
+        arrival = self.clock()
+        self._meas[step] = (m, flags, stamp, arrival)
         if stamp >= self._max_stamp:
-            self.newest = (m, self._meas[step][3])
+            self.newest = (m, arrival)
         if self.phases is not None:
             self._meas_rx[step] = self.channel.link.rx_ns
         if len(self._meas) > 64:
@@ -399,11 +426,12 @@ class RemotePlant:
             called = time.monotonic_ns()
         cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
         sent = self.clock()
-        self.stats.compute_s.append(sent - arrival)
         if trace is None:
             self._send(cmd)
             self._sending = (cmd, sent, None)
+            self.stats.compute_s.append(sent - arrival)        # after the send: off the critical path
         else:
+            self.stats.compute_s.append(sent - arrival)
             buf = self.channel.pack(cmd)
             encoded = time.monotonic_ns()
             self.channel.write(buf)

@@ -41,6 +41,10 @@ class Router:
         """Note that ``frame``'s source lives behind ``channel``."""
         self._seen[id(channel)].add((frame.sysid, frame.compid))
 
+    def heard(self, channel, sysid: int, compid: int) -> None:
+        """:meth:`learn` of a source known by its ids (a frame read without a Frame)."""
+        self._seen[id(channel)].add((sysid, compid))
+
     def destinations(self, channel, frame: Frame) -> list:
         """The channels other than ``channel`` that ``frame`` should go out on."""
         target = target_of(frame.msg)

@@ -331,14 +331,18 @@ class Vehicle:
 
     def applied_volts(self) -> np.ndarray:
         """What goes to the rotors this period: the held command times VOLT_MAX, clamped; 0 V unless armed."""
+        return np.array(self._applied())
+
+    def _applied(self) -> tuple[float, float]:
+        """:meth:`applied_volts` as two floats (what the plant's step takes, without an array)."""
         if not self.armed:
-            return np.zeros(2)
+            return (0.0, 0.0)
         lim = min(self.volt_max, self.v_limit)
         u0, u1 = self._u.tolist()
-        return np.array([min(lim, max(-lim, u0 * self.volt_max)), min(lim, max(-lim, u1 * self.volt_max))])
+        return (min(lim, max(-lim, u0 * self.volt_max)), min(lim, max(-lim, u1 * self.volt_max)))
 
     def _advance(self) -> None:
-        self.measurement = self.plant.step(self.applied_volts())
+        self.measurement = self.plant.step(self._applied())
         if self._phase_head is not None:
             self._phase_head += (time.monotonic_ns(),)
         self.step_index += 1
@@ -361,17 +365,30 @@ class Vehicle:
             self._reject("not_control_link", "actuator command from a ground-station link")
             return
         msg = frame.msg
+        self._command(ch, (frame.sysid, frame.compid), msg.time_usec, msg.group_mlx, msg.controls)
+
+    def _on_command_payload(self, payload, sysid: int, compid: int) -> bool:
+        """The lockstep read of the control link's command (:meth:`~twin.io.mavlink.links.Channel.receive_one`):
+        False for a command not addressed to this node exactly, which the general path routes."""
+        time_usec, controls, group, ts, tc = P.command_payload(payload)
+        if ts != _OWN_SYS or tc != _OWN_COMP:
+            return False
+        self._command(self.control, (sysid, compid), time_usec, group, controls)
+        self.router.heard(self.control, sysid, compid)     # after: the measurement is already on its way
+        return True
+
+    def _command(self, ch: Channel, who: tuple, time_usec: int, group: int, controls) -> None:
+        """A command on the control link from ``who``: checked, then applied (lockstep: the step)."""
         try:
-            u = P.read_command(msg)
+            u = P.read_controls(group, controls)
         except P.CommandRejected as exc:
             self._reject(exc.reason, str(exc))
             return
         if not self.armed:
             self.stats.rejected["disarmed"] += 1
             return
-        stamp = int(msg.time_usec)
+        stamp = int(time_usec)
         now = self.clock()
-        who = (frame.sysid, frame.compid)
         if who != self.heartbeat.watched:
             self.heartbeat.watch(who, now)    # whoever commands the rotors must keep its heartbeat up
         if self.mode == "lockstep":
@@ -535,9 +552,14 @@ class Vehicle:
         n = 0
         # Lockstep: one datagram a link a poll (the loop waits again first; trying for a second one
         # costs a failing system call a step); realtime: everything waiting, between ticks.
-        limit = 1 if self.mode == "lockstep" else MAX_READS_PER_CALL
+        lockstep = self.mode == "lockstep"
         for ch in self.channels if channels is None else channels:
-            for frame in ch.receive(limit):
+            if lockstep:
+                frames = ch.receive_one(_COMMAND_ID, self._on_command_payload) if ch is self.control \
+                    else ch.receive(1)
+            else:
+                frames = ch.receive(MAX_READS_PER_CALL)
+            for frame in frames:
                 self._dispatch(ch, frame)
                 n += 1
         return n
