@@ -436,3 +436,38 @@ def test_measurement_reads_the_same_from_payload_bytes_and_from_pymavlinks_field
     for name in ("angles", "rates", "volts"):
         np.testing.assert_array_equal(getattr(a[1], name), getattr(b[1], name))
     assert a[1].state is None and b[1].state is None
+
+
+# -- the lockstep read of the one per-step frame ----------------------------------------------------
+def test_the_lone_per_step_frame_reads_as_pymavlink_decodes_it_and_nothing_else_passes():
+    from twin.io.mavlink.frames import lone_payload
+    mav = packer(*P.CONTROLLER_ID)
+    cmd = P.command_message(123456, [3.25, -23.9], 24.0)
+    raw = cmd.pack(mav)
+    ref = mavlink.MAVLink(None).decode(bytearray(raw))
+    time_usec, controls, group, ts, tc = P.command_payload(lone_payload(raw, cmd.get_msgId()))
+    assert (time_usec, group, ts, tc) == (ref.time_usec, ref.group_mlx, ref.target_system, ref.target_component)
+    assert list(controls) == list(ref.controls)
+    np.testing.assert_array_equal(P.read_controls(group, controls), P.read_command(ref))
+    m = Measurement(0.25, np.array([0.1, -1e-9]), np.array([0.3, 0.0]), np.array([0.1, -0.2, 0.3, 0.4]),
+                    np.array([1.0, -2.0]), None, np.array([0.0, 0.5]))
+    vmav = packer(*P.VEHICLE_ID)
+    meas = P.measurement_message(250, m, 250001, P.FLAG_ARMED).pack(vmav)
+    frame = FrameParser().feed(meas)[0]
+    stamp, pairs = P.measurement_payload(lone_payload(meas, mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY))
+    assert stamp == 250001
+    a, b = P.read_measurement(frame.msg, 1e-3), P.read_measurement_pairs(pairs, 1e-3)
+    assert a[0] == b[0] == 250 and a[2] == b[2] and b[1].accel is None
+    for f in ("angles", "rates", "state", "volts", "disturbance"):
+        np.testing.assert_array_equal(getattr(a[1], f), getattr(b[1], f))
+    other = P.measurement_payload(lone_payload(
+        mavlink.MAVLink_debug_float_array_message(1, b"OTHER", 0, [0.0] * 58).pack(vmav),
+        mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY))
+    assert other is None                                                 # another array: not a measurement
+    bad = bytearray(raw)
+    bad[12] ^= 0x04
+    assert lone_payload(bytes(bad), cmd.get_msgId()) is None             # a wrong checksum
+    assert lone_payload(raw + raw, cmd.get_msgId()) is None              # two frames in one datagram
+    assert lone_payload(raw, mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY) is None     # another message
+    signed = cmd.pack(packer(*P.CONTROLLER_ID, key=hashlib.sha256(b"k").digest()))
+    assert lone_payload(signed, cmd.get_msgId()) is None                 # signed: the general path checks it

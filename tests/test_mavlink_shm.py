@@ -170,3 +170,25 @@ def test_fly_over_shared_memory_equals_run():
         np.testing.assert_allclose(a[ch], b[ch], rtol=0, atol=1e-12)
     assert np.max(np.abs(a["v_p"])) > 1.0
     assert a.meta["vehicle"]["link"] == url and a.meta["vehicle"]["mode"] == "lockstep"   # the record names the link
+
+
+def test_receive_one_hands_the_per_step_frame_to_its_handler_and_the_rest_to_the_general_path(pair):
+    server, client = pair
+    veh = Channel(server, "control", *P.VEHICLE_ID)
+    ctl = Channel(client, "control", *P.CONTROLLER_ID)
+    seen = []
+
+    def take(payload, sysid, compid):
+        seen.append((P.command_payload(payload)[0], sysid, compid))
+        return seen[-1][0] != 2              # declines the second command: the general path then has it
+    msgid = P.command_message(0, [0, 0], 24.0).get_msgId()
+    for stamp in (1, 2):
+        ctl.send(P.command_message(stamp, [1.0, 2.0], 24.0))
+    ctl.send(P.statustext_message(6, "not a command"))
+    assert veh.receive_one(msgid, take) == [] and seen == [(1, *P.CONTROLLER_ID)]
+    frames = veh.receive_one(msgid, take)
+    assert [f.msg.time_usec for f in frames] == [2] and len(seen) == 2
+    frames = veh.receive_one(msgid, take)
+    assert [f.msg.get_type() for f in frames] == ["STATUSTEXT"] and len(seen) == 2
+    assert veh.receive_one(msgid, take) == []                           # nothing left
+    assert veh.counters.received == 3 and veh.parser.counters.frames == 3
