@@ -74,6 +74,9 @@ def test_verdict_says_when_the_floor_itself_rules_ten_times_out():
     assert v["bridge_within_budget"] and math.isclose(v["bridge_over_floor"], 150.0 / 80.0)   # 150 <= 3 x 80
     met = bm.floor_verdict(12.0, _breakdown(30.0, 40.0), 14.0, 1000.0)
     assert met["verdict"].startswith("met") and met["bridge_within_budget"] and met["factor_met"]
+    assert "within the 3x budget of 36.0 us" in met["verdict"]
+    over = bm.floor_verdict(12.0, _breakdown(47.0, 40.0), 10.5, 1000.0)      # the factor met, the bridge over budget
+    assert over["factor_met"] and not over["bridge_within_budget"] and "over the 3x budget" in over["verdict"]
     missed = bm.floor_verdict(12.0, _breakdown(90.0, 40.0), 7.5, 1000.0)
     assert missed["verdict"].startswith("missed") and "allows" in missed["verdict"]
     assert not missed["bridge_within_budget"]
@@ -195,13 +198,23 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
     seen = []
     with served(veh, control) as ch:
         plant = RemotePlant(ch)
-        orig = ch.receive
+        orig, orig_one = ch.receive, ch.receive_one
 
         def receive(limit=256):
             frames = orig(limit)
             seen.extend(f.msg.get_type() for f in frames)
             return frames
-        ch.receive = receive
+
+        def receive_one(msgid, handler):     # lockstep: AERO_MEAS read without a Frame (its handler)
+            def counted(payload, sysid, compid):
+                took = handler(payload, sysid, compid)
+                if took:
+                    seen.append(mavlink.mavlink_map[msgid].msgname)
+                return took
+            frames = orig_one(msgid, counted)
+            seen.extend(f.msg.get_type() for f in frames)
+            return frames
+        ch.receive, ch.receive_one = receive, receive_one
         plant.reset(None)
         start, steps = time.monotonic(), 0
         while steps < 200 or time.monotonic() - start < 0.5:

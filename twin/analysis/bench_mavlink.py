@@ -345,8 +345,10 @@ def floor_verdict(floor_us: float, breakdown: dict, realtime_factor: float, rate
                           f"and the plant and controller {compute:.1f} us, {least:.1f} us a step at the least, "
                           f"which allows {best_possible:.1f}x at {rate_hz:g} Hz; measured {realtime_factor:.1f}x.")
     elif out["factor_met"]:
+        within = "within" if out["bridge_within_budget"] else "over"
         out["verdict"] = (f"met: {realtime_factor:.1f}x; the bridge costs {bridge:.1f} us a step, "
-                          f"{bridge / floor_us:.2f}x the floor of {floor_us:.1f} us.")
+                          f"{bridge / floor_us:.2f}x the floor of {floor_us:.1f} us ({within} the "
+                          f"{FLOOR_BUDGET:g}x budget of {FLOOR_BUDGET * floor_us:.1f} us).")
     else:
         out["verdict"] = (f"missed: {realtime_factor:.1f}x although the floor ({floor_us:.1f} us) allows "
                           f"{best_possible:.1f}x; the bridge costs {bridge:.1f} us a step, "

@@ -8,13 +8,16 @@ Modules
 frames
     Splitting bytes into MAVLink frames, decoding them, and the exact-double packing the bridge uses.
 links
-    One connection per URL (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``, serial), each a
+    One connection per URL (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``, ``shm:``, serial), each a
     :class:`~twin.io.mavlink.links.Channel` with its own sequence numbers and signing.
+shm_link
+    ``shm:NAME``: MAVLink frames through shared memory between a vehicle and one controller on one
+    host (the fastest lockstep).
 signing
     MAVLink 2 message signing: key files, signing outgoing frames, checking incoming ones.
 router
     Forwarding frames between links as a MAVLink router does.
-params
+param_protocol
     The parameter protocol (list, read, set with the echoed value) and the parameter tables of the
     vehicle and of the controller.
 watchdog
@@ -31,8 +34,6 @@ tunables
     The controller's parameters (gains, desired gains, learning rates) as a parameter table.
 fly
     ``fly``: the closed loop of ``run`` against a vehicle, with the same summary and figures.
-bench
-    Lockstep speed and realtime latency, for the benchmark.
 
 See docs/mavlink.md for the message set, rates, timing and how to connect ground stations.
 """
