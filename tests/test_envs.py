@@ -213,9 +213,9 @@ def test_same_step_autoreset_puts_the_final_observation_in_info():
 
 
 # -- the stand: a vehicle subprocess on 127.0.0.1 --------------------------------------------------
-def vehicle(mode="lockstep", backend="twin"):
+def vehicle(mode="lockstep", backend="twin", transport="udp"):
     """``aero-twin vehicle`` in ``mode`` as a subprocess (conftest.vehicle_process)."""
-    return vehicle_process(mode=mode, backend=backend, cwd=ROOT)
+    return vehicle_process(mode=mode, backend=backend, cwd=ROOT, transport=transport)
 
 
 def vehicle_armed(url: str) -> bool:
@@ -240,11 +240,12 @@ def vehicle_armed(url: str) -> bool:
         ch.close()
 
 
-def test_connect_runs_the_environment_against_a_lockstep_twin_and_disarms_on_close():
+@pytest.mark.parametrize("transport", ["udp", "shm"])
+def test_connect_runs_the_environment_against_a_lockstep_twin_and_disarms_on_close(transport):
     options = dict(scenario="steps", episode_s=0.2, control_rate_hz=100)
     actions = np.random.default_rng(2).uniform(-1, 1, (20, 2))
     sim = rollout(single(**options), actions, seed=4)
-    with vehicle("lockstep") as url:
+    with vehicle("lockstep", transport=transport) as url:
         env = gym.make(ID, connect=url, **options)
         obs, info = env.reset(seed=4)
         assert info["vehicle"] == {"mode": "lockstep", "simulated": True, "rest_wait_s": info["vehicle"]["rest_wait_s"]}
@@ -254,7 +255,8 @@ def test_connect_runs_the_environment_against_a_lockstep_twin_and_disarms_on_clo
             obs, r, te, tr, info = env.step(a)
             got.append(obs)
         assert tr
-        assert vehicle_armed(url) is True
+        if transport == "udp":       # shm: one controller at a time, the environment is it
+            assert vehicle_armed(url) is True
         env.close()
         assert vehicle_armed(url) is False          # close disarmed it: the vehicle applies 0 V
     # the same environment over MAVLink: the vehicle's 1-kHz twin holding each action 10 periods

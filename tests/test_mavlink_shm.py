@@ -192,3 +192,15 @@ def test_receive_one_hands_the_per_step_frame_to_its_handler_and_the_rest_to_the
     assert [f.msg.get_type() for f in frames] == ["STATUSTEXT"] and len(seen) == 2
     assert veh.receive_one(msgid, take) == []                           # nothing left
     assert veh.counters.received == 3 and veh.parser.counters.frames == 3
+
+
+def test_a_realtime_vehicle_over_shared_memory_wakes_its_sleeping_controller_every_tick():
+    # Realtime waits sleep (no spin): every measurement reaches fly through the doorbell.
+    sc = scenarios.load("case1")
+    with vehicle_process(mode="realtime", transport="shm") as url:
+        fly = fly_scenario(sc, "learning", url, duration=1.0)
+    link = fly.summary["link"]
+    assert fly.summary["steps"] == 1000 and fly.recording.meta["vehicle"]["mode"] == "realtime"
+    # without the doorbell fly would sleep through its 50-ms waits and hold most measurements; a
+    # loaded CI machine may miss a few ticks, not most
+    assert link["held_measurements"] < 100, link
