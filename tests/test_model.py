@@ -17,7 +17,8 @@ from conftest import ROOT, no_gl
 from twin.core import equations as analytic
 from twin.core import params
 from twin.core.errors import UserError
-from twin.plants.mujoco_plant import (AxisMap, build_model, mass_matrix, model_files, model_spec, model_xml, side_inertia,
+from twin.plants.mjcf import model_files, model_spec
+from twin.plants.mujoco_plant import (AxisMap, build_model, mass_matrix, model_xml, side_inertia,
                           trim_volts)
 
 SETS = ("paper", "quanser", "estimated")

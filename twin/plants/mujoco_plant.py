@@ -9,19 +9,14 @@ Axis order. MuJoCo's generalized coordinates are ``(yaw, pitch)`` (the yoke's hi
 the tree); the project's are ``(theta, psi) = (pitch, yaw)``. :class:`AxisMap` is the one place that
 maps between them; nothing else in the project indexes ``qpos`` or ``qvel``.
 
-Where the model files are. The checkout's top-level ``models/`` is the package ``twin.models``
-(setup.py maps the directory; an editable install maps it the same way), so a checkout, an editable
-install, a wheel and an sdist all read it through :mod:`importlib.resources`, never through a path
-built from this file. :func:`model_spec` hands MuJoCo the text of the file and of every other MJCF
-file of the package as its includes (scene.xml includes aero.xml), so no file path is needed at all.
+Where the model files are: :mod:`twin.plants.mjcf` (the package ``twin.models``, read through
+:mod:`importlib.resources`; :func:`~twin.plants.mjcf.model_spec`).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
-from importlib import resources
 
 import mujoco
 import numpy as np
@@ -29,6 +24,7 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
 from twin.plants.base import SimulatedPlant
+from twin.plants.mjcf import model_spec, set_linear
 from twin.plants.rotor_model import air_controls, midstep_speed
 
 #: Names of the elements of models/aero.xml that a parameter set changes.
@@ -48,38 +44,7 @@ class MujocoWarningError(RuntimeError):
     """
 
 
-# -- where the model files are -------------------------------------------------------------------
-#: The package holding aero.xml and scene.xml: the checkout's models/ (setup.py, docs/packaging.md).
-MODELS_PACKAGE = "twin.models"
-
-
-@functools.lru_cache(maxsize=1)
-def _model_sources() -> tuple[tuple[str, bytes], ...]:
-    root = resources.files(MODELS_PACKAGE)
-    return tuple(sorted((f.name, f.read_bytes()) for f in root.iterdir() if f.is_file() and f.name.endswith(".xml")))
-
-
-def model_files() -> dict[str, bytes]:
-    """The MJCF files of the models package by name (``aero.xml``, ``scene.xml``, ...), as bytes.
-
-    Read once per process through :mod:`importlib.resources` from the package ``twin.models``.
-    """
-    return dict(_model_sources())
-
-
-def model_spec(name: str = "aero.xml") -> mujoco.MjSpec:
-    """A fresh spec of one MJCF file of the models package, its ``<include>`` files taken from the package.
-
-    Raises
-    ------
-    FileNotFoundError
-        If the package has no such file (an installation fault, not a user error).
-    """
-    files = model_files()
-    if name not in files:
-        raise FileNotFoundError(f"{name} is not in the package {MODELS_PACKAGE} (it holds {', '.join(files) or 'nothing'}).")
-    return mujoco.MjSpec.from_string(files[name].decode(), include=files)
-
+# -- where the model files are: twin.plants.mjcf (imported above) ----------------------------------
 
 # -- what a parameter set means for the model ----------------------------------------------------
 def side_inertia(p: ParamSet) -> float:
@@ -143,10 +108,10 @@ def apply_params(spec: mujoco.MjSpec, p: ParamSet, physics_dt: float = 1e-3) -> 
     yoke.inertia = [i_yoke, i_yoke, i_yoke]
 
     pitch, yaw = spec.joint(PITCH_JOINT), spec.joint(YAW_JOINT)
-    _set_linear(pitch, "damping", p.Dp)
-    _set_linear(yaw, "damping", p.Dy)
-    _set_linear(pitch, "stiffness", p.Ksp)
-    _set_linear(yaw, "stiffness", 0.0)
+    set_linear(pitch, "damping", p.Dp)
+    set_linear(yaw, "damping", p.Dy)
+    set_linear(pitch, "stiffness", p.Ksp)
+    set_linear(yaw, "stiffness", 0.0)
     pitch.springref = 0.0
 
     spec.frame(PITCH_MOUNT).pos = [p.r_p, 0.0, 0.0]
@@ -168,21 +133,6 @@ def apply_params(spec: mujoco.MjSpec, p: ParamSet, physics_dt: float = 1e-3) -> 
         from twin.plants.rotor_model import attach_rotors
 
         attach_rotors(spec, p, i_side)
-
-
-def _set_linear(joint, attribute: str, value: float) -> None:
-    """Set a joint's linear damping or stiffness coefficient, the higher-order ones to zero.
-
-    MuJoCo 3 stores these as scalars; MuJoCo 4 as polynomial coefficients whose first entry is
-    the linear one.
-    """
-    current = getattr(joint, attribute)
-    if np.ndim(current):
-        new = np.zeros(np.shape(current))
-        new[0] = value
-        setattr(joint, attribute, new)
-    else:
-        setattr(joint, attribute, value)
 
 
 def load_spec(p: ParamSet, physics_dt: float = 1e-3, scene: bool = False) -> mujoco.MjSpec:

@@ -35,6 +35,7 @@ import numpy as np
 
 from twin.core.params import ROTORS, ParamSet
 from twin.core.rotor_equations import FRICTION_IMPEDANCE, FRICTION_TIMECONST, air_scalar
+from twin.plants.mjcf import model_spec, set_linear
 
 #: Friction solver settings of every hinge with dry friction in the stand twin (MuJoCo's
 #: ``solref_friction``, ``solimp_friction``): the numbers the analytic stand model's friction law is
@@ -99,14 +100,13 @@ def attach_rotors(spec: mujoco.MjSpec, p: ParamSet, side_inertia: float) -> None
 
     for which in ROTORS:
         r = p.rotor(which)
-        from twin.plants.mujoco_plant import model_spec
         child = model_spec("rotor.xml")   # models/rotor.xml from the package (twin.models)
         body = child.body("rotor")
         body.mass = ROTOR_MASS
         body.inertia = [r.J / 2, r.J / 2, r.J]
         j = child.joint("spin")
         j.axis = [0.0, 0.0, r.spin]
-        _set_linear(j, "damping", r.b)
+        set_linear(j, "damping", r.b)
         j.frictionloss = r.c
         j.solref_friction = list(FRICTION_SOLREF)
         j.solimp_friction = list(FRICTION_SOLIMP)
@@ -123,12 +123,6 @@ def attach_rotors(spec: mujoco.MjSpec, p: ParamSet, side_inertia: float) -> None
         key.qpos = [0.0] * 4
         key.qvel = [0.0] * 4
         key.ctrl = [0.0] * 6
-
-
-def _set_linear(joint, attribute: str, value: float) -> None:
-    from twin.plants.mujoco_plant import _set_linear as set_linear
-
-    set_linear(joint, attribute, value)
 
 
 @dataclass(frozen=True)
