@@ -100,11 +100,9 @@ def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd)
     try:
         if transport == "shm":
-            from twin.io.mavlink.shm_link import segment_path
-            deadline = time.monotonic() + 60.0
-            while not os.path.exists(segment_path(name)):
-                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.poll() else ""
-                time.sleep(0.02)
+            from twin.io.mavlink.shm_link import wait_served
+            assert wait_served(name, 60.0, alive=lambda: proc.poll() is None), \
+                proc.stderr.read() if proc.poll() is not None else f"no {connect} within 60 s"
         yield connect
     finally:
         proc.terminate()

@@ -85,12 +85,9 @@ def vehicle_process(mode: str, *, backend: str = "twin", params: str = "paper", 
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         if transport == "shm":
-            from twin.io.mavlink.shm_link import segment_path
-            deadline = time.monotonic() + 30.0
-            while not os.path.exists(segment_path(name)):
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise UserError(f"the benchmark's vehicle process did not create {connect}")
-                time.sleep(0.01)
+            from twin.io.mavlink.shm_link import wait_served
+            if not wait_served(name, 30.0, alive=lambda: proc.poll() is None):
+                raise UserError(f"the benchmark's vehicle process did not create {connect}")
         yield connect
     finally:
         proc.terminate()

@@ -488,12 +488,6 @@ class RemotePlant:
                 next_resend = now + self.resend_s
             wait(channels, nap, spin)
 
-    def _resender(self, cmd):
-        def resend():
-            self.stats.resent += 1
-            self._send(cmd)
-        return resend
-
     def _realtime_wait(self, want: int, prev_arrival: float):
         """The measurement of step ``want``; if a later one arrives first, ``want`` was lost: hold the last."""
         while True:

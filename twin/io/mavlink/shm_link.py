@@ -76,6 +76,18 @@ def segment_path(name: str) -> str:
     return os.path.join(_directory(), f"aero-twin-{name}.mavlink")
 
 
+def wait_served(name: str, timeout_s: float, alive=lambda: True) -> bool:
+    """Wait until a vehicle serves ``shm:NAME`` (its segment exists): True, or False after
+    ``timeout_s`` or as soon as ``alive()`` says the process expected to create it has ended."""
+    path = segment_path(name)
+    deadline = time.monotonic() + timeout_s
+    while not os.path.exists(path):
+        if not alive() or time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def _alive(pid: int) -> bool:
     if pid <= 0:
         return False
@@ -242,9 +254,9 @@ class ShmLink:
         """Something is waiting in the ring (one load of shared memory; no system call)."""
         return _U64.unpack_from(self.mm, self._rx_head)[0] != self._tail
 
-    def try_read(self) -> bool:
-        """True if a write is waiting (for :func:`~twin.io.mavlink.links.wait`'s busy-poll); nothing is taken."""
-        return _U64.unpack_from(self.mm, self._rx_head)[0] != self._tail
+    #: :func:`~twin.io.mavlink.links.wait`'s busy-poll: whether a write is waiting (nothing is taken:
+    #: unlike a socket's, looking costs no system call, so :meth:`read` takes it afterwards).
+    try_read = pending
 
     def spin(self, until: float) -> bool:
         """Busy-poll the ring until something is in it (True) or the monotonic time ``until`` (False).
