@@ -223,8 +223,9 @@ def _split_steps(plant, controller, reference, m, n, on_step, progress, dt, ever
     ref = reference.at(0.0)
     for k in range(n):
         t = k * dt
-        v_cmd = np.array(controller.update(t, m, ref), dtype=float)      # a copy: recorded a period later
-        plant.send_step(v_cmd)
+        v = np.asarray(controller.update(t, m, ref), dtype=float)
+        plant.send_step(v)
+        v_cmd = v.copy()                              # recorded a period later: the controller may reuse v
         internals = dict(controller.internals())      # the report of the update above, read after the send
         if previous is not None:
             on_step(*previous)

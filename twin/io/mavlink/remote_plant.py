@@ -446,12 +446,9 @@ class RemotePlant:
             got = self._meas.get(want)
             if got is None:
                 got = self._await_measurement(want, cmd)
-            self.stats.round_trip_s.append(self.clock() - sent)
-            if stamps is not None:
-                self.phases.append((want, *stamps, self._meas_rx.pop(want, 0), time.monotonic_ns()))
-                if len(self._meas_rx) > 64:
-                    self._meas_rx.clear()
+            self.stats.round_trip_s.append(got[3] - sent)      # its arrival (clock) minus the send
         else:
+            stamps = None
             got = self._realtime_wait(want, self._last[2])
         m, flags, new_stamp, new_arrival = got
         self._meas.pop(want, None)
@@ -463,6 +460,10 @@ class RemotePlant:
         self._k = want
         self._last = (m, new_stamp, new_arrival)
         self.stats.steps += 1
+        if stamps is not None:       # lockstep, traced: the measurement handed to the loop now
+            self.phases.append((want, *stamps, self._meas_rx.pop(want, 0), time.monotonic_ns()))
+            if len(self._meas_rx) > 64:
+                self._meas_rx.clear()
         return m
 
     def _await_measurement(self, want: int, cmd):

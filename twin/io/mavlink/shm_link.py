@@ -153,6 +153,7 @@ class ShmLink:
         self._tx_base = _DATA + (SLOTS * SLOT_SIZE if serve else 0)
         self._tail = _U64.unpack_from(self.mm, self._rx_tail)[0]
         self._head = _U64.unpack_from(self.mm, self._tx_head)[0]
+        self._peer_tail = _U64.unpack_from(self.mm, self._tx_tail)[0]    # the consumer's, as last read
         if not serve:
             # Skip what the vehicle wrote while no controller was attached (as a datagram sent to
             # nobody is lost), then say who is attached.
@@ -298,8 +299,14 @@ class ShmLink:
         mm = self.mm
         n = len(data)
         head = self._head
-        if n > SLOT_SIZE - 4 or head - _U64.unpack_from(mm, self._tx_tail)[0] >= SLOTS:
+        if n > SLOT_SIZE - 4:
             return False
+        if head - self._peer_tail >= SLOTS:
+            # full as last seen: look again (the consumer's line, written on the other core: read
+            # only when needed, not on every write)
+            self._peer_tail = _U64.unpack_from(mm, self._tx_tail)[0]
+            if head - self._peer_tail >= SLOTS:
+                return False
         off = self._tx_base + (head % SLOTS) * SLOT_SIZE
         _LEN.pack_into(mm, off, n)
         mm[off + 4:off + 4 + n] = data
