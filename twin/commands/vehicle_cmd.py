@@ -13,6 +13,7 @@ from twin.core import params as paramsets
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.links import open_channel
+from twin.io.mavlink.settings import plant_engine
 from twin.io.mavlink.signing import load_key
 from twin.io.mavlink.vehicle import MODES, Vehicle
 from twin.io.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S
@@ -109,14 +110,13 @@ def plant_factory(args):
     from twin.plants.registry import make_plant
     kind = "analytic" if args.backend == "analytic" else "mujoco"
     true_params = paramsets.load(args.params)
-    make_plant(kind, true_params, control_period=dt).close()     # fail now, in one sentence, if it cannot be built
-
     from twin.sim.kernel.stepper import compiled_or_python
-    compiled_or_python(make_plant(kind, true_params, control_period=dt), args.engine)[0].close()  # refuse now
+    # fail now, in one sentence, if it cannot be built (or not stepped as --engine asks)
+    compiled_or_python(make_plant(kind, true_params, control_period=dt), args.engine).close()
 
     def factory(disturbance, realism):
         plant = make_plant(kind, true_params, control_period=dt, disturbance=disturbance, realism=realism)
-        return compiled_or_python(plant, args.engine)[0]
+        return compiled_or_python(plant, args.engine)
     return factory, True
 
 
@@ -214,7 +214,7 @@ def main(args) -> int:
                 raise UserError(f"--gcs-rate: {why}.")
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
         if not args.quiet:
-            engine = f", {getattr(vehicle.plant, 'engine', 'python')} steps" if simulated else ""
+            engine = f", {plant_engine(vehicle)} steps" if simulated else ""
             print(f"vehicle: {args.backend} ({args.params if simulated else args.card}{engine}) {args.mode} at "
                   f"{args.rate:g} Hz; controller on {args.listen}; ground stations on "
                   f"{', '.join(gcs_urls) or 'none'}{'; signed control link' if key else ''}; "
@@ -230,7 +230,7 @@ def main(args) -> int:
             ch.close()
     if args.stats_json:
         write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate,
-                    plant_engine=getattr(vehicle.plant, "engine", "python") if simulated else None)
+                    plant_engine=plant_engine(vehicle))
     if not args.quiet:
         pct = stats.percentiles()
         lat = pct["latency"]

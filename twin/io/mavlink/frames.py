@@ -393,9 +393,8 @@ def lone_payload(data, msgid: int):
     if n < 12 or data[0] != STX_V2 or data[2] != 0 or n != 12 + data[1] or \
             (data[7] | (data[8] << 8) | (data[9] << 16)) != msgid:
         return None
-    if (data[n - 2] | (data[n - 1] << 8)) != _crc16(data[1:n - 2] + _LONE_EXTRA[msgid]):
-        return None
-    return data[10:n - 2]
+    size, extra = _LONE[msgid]
+    return _verified_payload(data, False, size, extra)[0]
 
 
 _FAST_DECODE = {
@@ -503,4 +502,6 @@ def clamp_f32(x: float) -> float:
         return float("-inf")
     return float(x)
 
-_LONE_EXTRA = {msgid: bytes((crc_extra(msgid),)) for msgid in _FAST_DECODE}
+#: (payload size, CRC_EXTRA byte) of the per-step messages, for :func:`lone_payload`.
+_LONE = {mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET: (_ACTUATOR_SIZE, _ACTUATOR_EXTRA),
+         mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: (_FLOAT_ARRAY_SIZE, _FLOAT_ARRAY_EXTRA)}

@@ -479,15 +479,20 @@ class Channel:
         """
         out = []
         for source, chunk in self.link.read(limit):
-            parser = self.parser if source is None else self._stream_parser(source)
-            for f in parser.feed(chunk):
-                if self.verifier is not None and not self.verifier.accept(f):
-                    continue
-                out.append(f)
-        if out:
-            self.counters.received += len(out)
+            out += self._frames(source, chunk)
+        return self._counted(out)
+
+    def _frames(self, source, chunk) -> list[Frame]:
+        """The frames of one read, those a signed link does not accept dropped."""
+        parser = self.parser if source is None else self._stream_parser(source)
+        verifier = self.verifier
+        return [f for f in parser.feed(chunk) if verifier is None or verifier.accept(f)]
+
+    def _counted(self, frames: list) -> list:
+        if frames:
+            self.counters.received += len(frames)
             self.last_receive = time.monotonic()
-        return out
+        return frames
 
     def receive_one(self, msgid: int, handler) -> list[Frame]:
         """At most one datagram; if it is exactly one unsigned frame of ``msgid`` (:func:`frames.lone_payload`)
@@ -505,15 +510,9 @@ class Channel:
             payload = lone_payload(chunk, msgid)
             if payload is not None and handler(payload, chunk[5], chunk[6]):
                 self.parser.counters.frames += 1
-                self.counters.received += 1
-                self.last_receive = time.monotonic()
+                self._counted([None])
                 return []
-        parser = self.parser if source is None else self._stream_parser(source)
-        out = [f for f in parser.feed(chunk) if self.verifier is None or self.verifier.accept(f)]
-        if out:
-            self.counters.received += len(out)
-            self.last_receive = time.monotonic()
-        return out
+        return self._counted(self._frames(source, chunk))
 
     def _stream_parser(self, source) -> FrameParser:
         p = self._stream_parsers.get(source)

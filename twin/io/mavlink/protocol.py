@@ -140,8 +140,7 @@ def measurement_payload(payload: bytes) -> tuple[int, tuple] | None:
     For :func:`read_measurement_pairs`; the lockstep controller reads its measurement so
     (:func:`twin.io.mavlink.frames.lone_payload`), the same bytes :func:`read_measurement` reads.
     """
-    if len(payload) < _MEAS_LEN:
-        payload = bytes(payload) + _MEAS_PAD[len(payload):]
+    payload = _meas_padded(payload)
     time_usec, _, name = _MEAS_HEAD.unpack_from(payload)
     if name != _MEAS_NAME_FIELD:
         return None
@@ -153,11 +152,14 @@ def read_measurement_pairs(pairs, control_period: float) -> tuple[int, Measureme
     return _measurement_of(pairs, control_period)
 
 
+def _meas_padded(raw) -> bytes:
+    """An AERO_MEAS payload zero-extended to its full length (MAVLink 2 trims trailing zeros)."""
+    return raw if len(raw) >= _MEAS_LEN else bytes(raw) + _MEAS_PAD[len(raw):]
+
+
 def _meas_pairs(raw) -> tuple:
-    # Straight from the payload bytes (zero-extended as MAVLink 2 trims trailing zeros).
-    if len(raw) < _MEAS_LEN:
-        raw = bytes(raw) + _MEAS_PAD[len(raw):]
-    return _MEAS_PAIRS.unpack_from(raw, _MEAS_HEAD.size)
+    # straight from the payload bytes
+    return _MEAS_PAIRS.unpack_from(_meas_padded(raw), _MEAS_HEAD.size)
 
 
 def _measurement_of(d, control_period: float) -> tuple[int, Measurement, int]:

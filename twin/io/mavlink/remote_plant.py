@@ -172,10 +172,6 @@ class RemotePlant:
         else:
             frames = self.channel.receive(MAX_READS_PER_CALL)
         for frame in frames:
-            if frame.msgid == _MEASUREMENT_ID:        # the per-step message: never a parameter message
-                if frame.sysid == vs and frame.compid == vc:
-                    self._on_measurement(frame.msg)
-                continue
             if self.server.handle(frame):
                 continue
             if frame.sysid != vs or frame.compid != vc:
@@ -428,14 +424,14 @@ class RemotePlant:
         sent = self.clock()
         if trace is None:
             self._send(cmd)
-            self._sending = (cmd, sent, None)
-            self.stats.compute_s.append(sent - arrival)        # after the send: off the critical path
+            stamps = None
         else:
-            self.stats.compute_s.append(sent - arrival)
             buf = self.channel.pack(cmd)
             encoded = time.monotonic_ns()
             self.channel.write(buf)
-            self._sending = (cmd, sent, (called, encoded, time.monotonic_ns()))
+            stamps = (called, encoded, time.monotonic_ns())
+        self._sending = (cmd, sent, stamps)
+        self.stats.compute_s.append(sent - arrival)        # after the send: off the critical path
 
     def receive_step(self) -> Measurement:
         """The second half of :meth:`step`: the measurement of the next step (see :meth:`send_step`)."""
@@ -445,7 +441,9 @@ class RemotePlant:
         if self.mode == "lockstep":
             got = self._meas.get(want)
             if got is None:
-                got = self._await_measurement(want, cmd)
+                meas = self._meas
+                got = self._await(lambda: meas.get(want), self.give_up_s, f"measurement of step {want}",
+                                  resend=self._resender(cmd), first_wait=True)
             self.stats.round_trip_s.append(got[3] - sent)      # its arrival (clock) minus the send
         else:
             stamps = None
@@ -466,28 +464,11 @@ class RemotePlant:
                 self._meas_rx.clear()
         return m
 
-    def _await_measurement(self, want: int, cmd):
-        """Lockstep: wait for the measurement of step ``want``, resending ``cmd`` every ``resend_s``
-        (:meth:`_await`, written out for the one wait of every step)."""
-        clock, meas, channels, spin = self.clock, self._meas, [self.channel], self._spin
-        start = clock()
-        next_resend = start + self.resend_s
-        nap = min(self.resend_s, 0.05)
-        wait(channels, nap, spin)
-        while True:
-            self.poll()
-            got = meas.get(want)
-            if got is not None:
-                return got
-            now = clock()
-            if now - start > self.give_up_s:
-                raise VehicleStopped(f"no measurement of step {want} from the vehicle on "
-                                     f"{self.channel.link.spec.url} within {self.give_up_s:g} s.")
-            if now >= next_resend:
-                self.stats.resent += 1
-                self._send(cmd)
-                next_resend = now + self.resend_s
-            wait(channels, nap, spin)
+    def _resender(self, cmd):
+        def resend():
+            self.stats.resent += 1
+            self._send(cmd)
+        return resend
 
     def _realtime_wait(self, want: int, prev_arrival: float):
         """The measurement of step ``want``; if a later one arrives first, ``want`` was lost: hold the last."""

@@ -39,7 +39,7 @@ class Router:
 
     def learn(self, channel, frame: Frame) -> None:
         """Note that ``frame``'s source lives behind ``channel``."""
-        self._seen[id(channel)].add((frame.sysid, frame.compid))
+        self.heard(channel, frame.sysid, frame.compid)
 
     def heard(self, channel, sysid: int, compid: int) -> None:
         """:meth:`learn` of a source known by its ids (a frame read without a Frame)."""

@@ -118,7 +118,13 @@ def identity_log_meta(v) -> dict:
     """What vehicle ``v``'s own log says of its plant: backend, parameter set and values (docs/mavlink.md §5)."""
     ident = identity_of(v).meta()
     return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"],
-            "plant_engine": getattr(v.plant, "engine", "python") if v.simulated else None}
+            "plant_engine": plant_engine(v)}
+
+
+def plant_engine(v) -> str | None:
+    """Who steps vehicle ``v``'s simulated plant: ``compiled`` (:class:`twin.sim.kernel.stepper.CompiledPlant`)
+    or ``python``; None for hardware."""
+    return getattr(v.plant, "engine", "python") if v.simulated else None
 
 
 def read_identity(values: dict[str, float]) -> VehicleIdentity:

@@ -130,7 +130,6 @@ class ShmLink:
     def __init__(self, spec, serve: bool):
         self.spec = spec
         self.serving = serve
-        self.listening = serve
         self.name = spec.host
         self.path = segment_path(self.name)
         self._fds: list[int] = []

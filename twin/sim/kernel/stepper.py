@@ -145,7 +145,7 @@ class CompiledPlant:
 
 def compiled_or_python(plant, engine: str = "auto"):
     """``plant`` stepped by the compiled loop where it can be (``engine`` 'auto'), must be ('compiled'),
-    or as it is ('python'); returns ``(plant, engine_used)``.
+    or as it is ('python'); returns the plant to step (a :class:`CompiledPlant` or ``plant`` itself).
 
     Raises
     ------
@@ -155,15 +155,15 @@ def compiled_or_python(plant, engine: str = "auto"):
     from twin.core.errors import UserError
     from twin.sim.kernel.build import KernelUnavailable
     if engine == "python":
-        return plant, "python"
+        return plant
     reason = why_not_plant(plant)
     if reason is None:
         try:
             from twin.sim.kernel.build import load
             load()
-            return CompiledPlant(plant), "compiled"
+            return CompiledPlant(plant)
         except KernelUnavailable as exc:
             reason = f"the compiled loop is unavailable ({exc})"
     if engine == "compiled":
         raise UserError(f"--engine compiled: {reason}.")
-    return plant, "python"
+    return plant
