@@ -441,9 +441,7 @@ class RemotePlant:
         if self.mode == "lockstep":
             got = self._meas.get(want)
             if got is None:
-                meas = self._meas
-                got = self._await(lambda: meas.get(want), self.give_up_s, f"measurement of step {want}",
-                                  resend=self._resender(cmd), first_wait=True)
+                got = self._await_measurement(want, cmd)
             self.stats.round_trip_s.append(got[3] - sent)      # its arrival (clock) minus the send
         else:
             stamps = None
@@ -464,11 +462,32 @@ class RemotePlant:
                 self._meas_rx.clear()
         return m
 
-    def _resender(self, cmd):
-        def resend():
-            self.stats.resent += 1
-            self._send(cmd)
-        return resend
+    def _await_measurement(self, want: int, cmd):
+        """Lockstep: wait for the measurement of step ``want``, resending ``cmd`` every ``resend_s``.
+
+        :meth:`_await` with its arguments fixed, written out because it runs once a step: building
+        ``_await``'s condition, resender and message text every step costs the lockstep factor
+        measurably (docs/performance.md §4.2).
+        """
+        clock, meas, channels, spin = self.clock, self._meas, [self.channel], self._spin
+        start = clock()
+        next_resend = start + self.resend_s
+        nap = min(self.resend_s, 0.05)
+        wait(channels, nap, spin)
+        while True:
+            self.poll()
+            got = meas.get(want)
+            if got is not None:
+                return got
+            now = clock()
+            if now - start > self.give_up_s:
+                raise VehicleStopped(f"no measurement of step {want} from the vehicle on "
+                                     f"{self.channel.link.spec.url} within {self.give_up_s:g} s.")
+            if now >= next_resend:
+                self.stats.resent += 1
+                self._send(cmd)
+                next_resend = now + self.resend_s
+            wait(channels, nap, spin)
 
     def _realtime_wait(self, want: int, prev_arrival: float):
         """The measurement of step ``want``; if a later one arrives first, ``want`` was lost: hold the last."""
