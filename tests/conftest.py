@@ -105,13 +105,19 @@ def vehicle_process(*, mode="lockstep", backend="twin", params="paper", log=None
                 proc.stderr.read() if proc.poll() is not None else f"no {connect} within 60 s"
         yield connect
     finally:
-        proc.terminate()
-        try:
-            _, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
+        _, err = stop(proc)
         assert proc.returncode == 0, err
+
+
+def stop(proc, timeout_s: float = 10.0):
+    """SIGTERM ``proc`` (if it still runs), SIGKILL it after ``timeout_s``; its ``(stdout, stderr)``."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
 
 
 class PD:

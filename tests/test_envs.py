@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import free_port, vehicle_process
+from conftest import free_port, stop, vehicle_process
 
 gym = pytest.importorskip("gymnasium")
 
@@ -300,12 +300,7 @@ def test_reset_on_the_real_stand_waits_for_rest_at_0_volts():
         assert info["volts"] == pytest.approx([2.4, 2.4])
         env.close()
     finally:
-        proc.terminate()
-        try:
-            proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+        stop(proc)
 
 
 # -- rendering -----------------------------------------------------------------------------------------

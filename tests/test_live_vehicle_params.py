@@ -25,7 +25,7 @@ pytest.importorskip("websockets")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from conftest import ROOT, vehicle_process  # noqa: E402
+from conftest import ROOT, stop, vehicle_process  # noqa: E402
 from twin.io.live.controller_params import PREFIX  # noqa: E402
 from twin.io.live.probe import FoxgloveClient  # noqa: E402
 from twin.io.mavlink.links import open_channel, wait  # noqa: E402
@@ -82,13 +82,7 @@ def fly_process(url, tmp_path, controller="learning"):
     try:
         yield fly
     finally:
-        if fly.poll() is None:
-            fly.terminate()
-        try:
-            fly.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            fly.kill()
-            fly.communicate()
+        stop(fly, 20.0)
 
 
 @contextlib.asynccontextmanager

@@ -18,6 +18,7 @@ import time
 import numpy as np
 import pytest
 
+from conftest import stop
 from controllers.registry import make_controller
 from twin.core import params as paramsets
 from twin.sim.loop import run_loop
@@ -152,12 +153,7 @@ def vehicle_process(port: int, cmd_timeout: float):
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            out, err = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, err = proc.communicate()
+        out, err = stop(proc)
         assert proc.returncode == 0, err
 
 
