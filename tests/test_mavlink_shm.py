@@ -1,5 +1,6 @@
 """``shm:NAME``, the shared-memory link: rings, doorbells, ownership, and fly over it equal to run."""
 
+import json
 import os
 import subprocess
 import sys
@@ -194,13 +195,17 @@ def test_receive_one_hands_the_per_step_frame_to_its_handler_and_the_rest_to_the
     assert veh.counters.received == 3 and veh.parser.counters.frames == 3
 
 
-def test_a_realtime_vehicle_over_shared_memory_wakes_its_sleeping_controller_every_tick():
-    # Realtime waits sleep (no spin): every measurement reaches fly through the doorbell.
+def test_a_realtime_vehicle_over_shared_memory_wakes_its_sleeping_controller_every_tick(tmp_path):
+    # Realtime waits sleep (no spin): every measurement reaches fly through the doorbell, so the
+    # vehicle gets each tick's command within about a millisecond. Without the doorbell fly would
+    # sleep out its 50-ms waits and answer a batch of ticks late (latency p50 ~25 ms). The 1-s
+    # command watchdog keeps a scheduling hiccup of a loaded CI machine from ending the run.
     sc = scenarios.load("case1")
-    with vehicle_process(mode="realtime", transport="shm") as url:
+    stats = tmp_path / "vehicle.json"
+    with vehicle_process(mode="realtime", transport="shm",
+                         extra=["--cmd-timeout", "1.0", "--stats-json", stats]) as url:
         fly = fly_scenario(sc, "learning", url, duration=1.0)
-    link = fly.summary["link"]
     assert fly.summary["steps"] == 1000 and fly.recording.meta["vehicle"]["mode"] == "realtime"
-    # without the doorbell fly would sleep through its 50-ms waits and hold most measurements; a
-    # loaded CI machine may miss a few ticks, not most
-    assert link["held_measurements"] < 100, link
+    assert fly.summary["link"]["held_measurements"] < 100, fly.summary["link"]
+    latency = json.loads(stats.read_text())["latency"]
+    assert latency["n"] >= 900 and latency["p50_ms"] < 5.0, latency
