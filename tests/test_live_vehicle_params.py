@@ -188,6 +188,9 @@ def test_the_controllers_parameters_are_listed_set_and_refused_through_fly(tmp_p
 
                 # a ground station's PARAM_SET to fly, routed by the vehicle: fly's echo reaches Foxglove
                 await c.subscribe_parameters([PREFIX + "ALPHA_Y2"])
+                # the server handles a client's messages in order: once this answer is back, the
+                # subscription is in force (an update published before it would reach nobody)
+                await c.get_parameters([PREFIX + "ALPHA_Y2"])
                 c.parameters.pop(PREFIX + "ALPHA_Y2", None)
                 drain(gcs)
                 gcs.send(mavlink.MAVLink_param_set_message(*CONTROLLER, b"ALPHA_Y2", 3.25, 9))
