@@ -103,6 +103,9 @@ def test_both_processes_stamp_every_step_on_one_clock():
         assert math.isfinite(doc["breakdown"]["phases"][name]["p50_us"])
     assert doc["verdict"].split(":")[0] in ("met", "missed") or "impossible" in doc["verdict"]
     assert math.isclose(doc["bridge_over_floor"], doc["bridge_us_per_step"] / doc["mavlink_lockstep_floor_us"])
+    # the record names who did the frames in each process: this one's codec, and the vehicle's own report
+    from twin.io.mavlink import step_codec
+    assert doc["frame_codec"] == {"controller": step_codec.ENGINE, "vehicle": step_codec.ENGINE}
 
 
 @contextlib.contextmanager
@@ -205,13 +208,19 @@ def test_control_link_gets_telemetry_at_gcs_rate_and_aero_meas_every_step():
             seen.extend(f.msg.get_type() for f in frames)
             return frames
 
-        def receive_one(msgid, handler):     # lockstep: AERO_MEAS read without a Frame (its handler)
+        def receive_one(msgid, handler, fast=None):   # lockstep: AERO_MEAS read without a Frame (its handlers)
             def counted(payload, sysid, compid):
                 took = handler(payload, sysid, compid)
                 if took:
                     seen.append(mavlink.mavlink_map[msgid].msgname)
                 return took
-            frames = orig_one(msgid, counted)
+
+            def counted_fast(datagram):
+                took = fast(datagram)
+                if took:
+                    seen.append(mavlink.mavlink_map[msgid].msgname)
+                return took
+            frames = orig_one(msgid, counted, counted_fast if fast is not None else None)
             seen.extend(f.msg.get_type() for f in frames)
             return frames
         ch.receive, ch.receive_one = receive, receive_one

@@ -43,6 +43,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.fly import fly_scenario
 from twin.sim import scenarios
 from twin.sim.experiment import run_scenario
@@ -399,6 +400,8 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     out = {
         "scenario": sc.name, "controller": controller, "rate_hz": rate_hz, "steps": steps,
         "transport": transport, "control_link": url,
+        # who packed and read the per-step frames in each process (twin/io/mavlink/step_codec.py)
+        "frame_codec": {"controller": step_codec.ENGINE, "vehicle": vehicle_doc.get("frame_codec")},
         "realtime_factor": factor,
         "realtime_factor_with_setup": seconds / fly_wall,
         "mavlink_lockstep_floor_us": floor["floor_us"],
@@ -503,7 +506,9 @@ def summary_lines(doc: dict) -> list[str]:
     lines = []
     ls = doc.get("lockstep")
     if ls:
-        lines.append(f"lockstep over {ls.get('transport', 'udp')}: {ls['realtime_factor']:.2f}x real time at {ls['rate_hz']:g} Hz "
+        codec = ls.get("frame_codec") or {}
+        lines.append(f"lockstep over {ls.get('transport', 'udp')} (frames in {codec.get('controller', '?')} / "
+                     f"{codec.get('vehicle', '?')}): {ls['realtime_factor']:.2f}x real time at {ls['rate_hz']:g} Hz "
                      f"(target {TARGET_FACTOR:g}); floor {ls['mavlink_lockstep_floor_us']:.1f} us "
                      f"(raw UDP round trip, {ls['floor']['before']['floor_mode']}), bridge "
                      f"{ls['bridge_us_per_step']:.1f} us a step (budget {FLOOR_BUDGET:g}x the floor)")

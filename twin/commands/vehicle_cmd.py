@@ -14,6 +14,7 @@ from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.links import open_channel
 from twin.io.mavlink.settings import plant_engine
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.signing import load_key
 from twin.io.mavlink.vehicle import MODES, Vehicle
 from twin.io.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S
@@ -215,6 +216,7 @@ def main(args) -> int:
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
         if not args.quiet:
             engine = f", {plant_engine(vehicle)} steps" if simulated else ""
+            engine += f", frames in {step_codec.ENGINE}"
             print(f"vehicle: {args.backend} ({args.params if simulated else args.card}{engine}) {args.mode} at "
                   f"{args.rate:g} Hz; controller on {args.listen}; ground stations on "
                   f"{', '.join(gcs_urls) or 'none'}{'; signed control link' if key else ''}; "
@@ -230,7 +232,7 @@ def main(args) -> int:
             ch.close()
     if args.stats_json:
         write_stats(stats, args.stats_json, mode=args.mode, rate_hz=args.rate,
-                    plant_engine=plant_engine(vehicle))
+                    plant_engine=plant_engine(vehicle), frame_codec=step_codec.ENGINE)
     if not args.quiet:
         pct = stats.percentiles()
         lat = pct["latency"]

@@ -494,19 +494,26 @@ class Channel:
             self.last_receive = time.monotonic()
         return frames
 
-    def receive_one(self, msgid: int, handler) -> list[Frame]:
+    def receive_one(self, msgid: int, handler, fast=None) -> list[Frame]:
         """At most one datagram; if it is exactly one unsigned frame of ``msgid`` (:func:`frames.lone_payload`)
         and ``handler(payload, sysid, compid)`` returns True, it has been handled: nothing is returned.
 
         The lockstep sides' per-step read (the command, AERO_MEAS): the same checks and counters as
         :meth:`receive`, without a Frame or a message object. Anything else (another message, a
         signed link, what the handler declines) comes back as :meth:`receive` would return it.
+        ``fast(datagram)``, if given, is tried first on an unsigned link
+        (:mod:`twin.io.mavlink.step_codec`): True when it has handled the datagram, False to go on as
+        above.
         """
         got = self.link.read(1)
         if not got:
             return []
         source, chunk = got[0]
         if source is None and self.verifier is None:
+            if fast is not None and fast(chunk):
+                self.parser.counters.frames += 1
+                self._counted([None])
+                return []
             payload = lone_payload(chunk, msgid)
             if payload is not None and handler(payload, chunk[5], chunk[6]):
                 self.parser.counters.frames += 1

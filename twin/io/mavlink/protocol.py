@@ -89,7 +89,8 @@ _NAN4 = (math.nan,) * 4
 _NAN2 = (math.nan,) * 2
 
 
-_MEAS_N = len(MEAS_LAYOUT)
+#: How many doubles AERO_MEAS carries.
+MEAS_N = _MEAS_N = len(MEAS_LAYOUT)
 _MEAS_HI = struct.Struct(f"<{_MEAS_N}f")          # the values rounded to float32, and back
 _MEAS_PAIRS = struct.Struct(f"<{2 * _MEAS_N}f")   # (hi, lo) per value, in MEAS_LAYOUT order
 _MEAS_PAD = b"\0" * (_MEAS_HEAD.size + _MEAS_PAIRS.size)
@@ -166,13 +167,17 @@ def _measurement_of(d, control_period: float) -> tuple[int, Measurement, int]:
     # float32 values summed in double (join_double), on Python floats: a NumPy round trip for 16
     # numbers costs more than the sums.
     s = list(map(_add, d[0::2], d[1::2]))
-    v = np.array(s)
     last = s[15]
     step = int(round(s[0]))
     flags = int(round(last)) if math.isfinite(last) else 0
-    m = Measurement(step * control_period, v[1:3], v[3:5], v[5:9] if flags & FLAG_STATE else None, v[9:11],
-                    v[11:13] if flags & FLAG_ACCEL else None, v[13:15] if flags & FLAG_DIST else None)
-    return step, m, flags
+    return step, measurement_of_values(np.array(s), step, flags, control_period), flags
+
+
+def measurement_of_values(v: np.ndarray, step: int, flags: int, control_period: float) -> Measurement:
+    """The :class:`Measurement` of AERO_MEAS's 16 doubles ``v`` (:data:`MEAS_LAYOUT`, each ``hi + lo``)
+    of step ``step`` with ``flags``; its arrays are views of ``v``. ``t = step * control_period``."""
+    return Measurement(step * control_period, v[1:3], v[3:5], v[5:9] if flags & FLAG_STATE else None, v[9:11],
+                       v[11:13] if flags & FLAG_ACCEL else None, v[13:15] if flags & FLAG_DIST else None)
 
 
 def is_measurement(msg) -> bool:

@@ -33,12 +33,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.links import MAX_READS_PER_CALL, Channel, lockstep_policy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
 from twin.core.measurement import Measurement
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
 _MEASUREMENT_ID = mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
+_read_measurement = step_codec.read_measurement
 SKIP_IDS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS)
 
@@ -112,6 +114,8 @@ class RemotePlant:
         self.phases: list | None = [] if trace_phases else None
         self._meas_rx: dict[int, int] = {}
         self._spin = lockstep_policy(channel)
+        #: AERO_MEAS read in C where it applies (:mod:`step_codec`), else None.
+        self._fast_measurement = self._on_measurement_frame if _read_measurement is not None else None
         if trace_phases and hasattr(channel.link, "stamp_rx"):
             channel.link.stamp_rx = True
         self.vehicle_params: dict[str, float] = {}
@@ -168,7 +172,7 @@ class RemotePlant:
         # realtime stream of two datagrams a tick) everything waiting.
         vs, vc = self.vehicle
         if self.mode == "lockstep":
-            frames = self.channel.receive_one(_MEASUREMENT_ID, self._on_measurement_payload)
+            frames = self.channel.receive_one(_MEASUREMENT_ID, self._on_measurement_payload, self._fast_measurement)
         else:
             frames = self.channel.receive(MAX_READS_PER_CALL)
         for frame in frames:
@@ -201,6 +205,20 @@ class RemotePlant:
         if self._fresh(stamp):
             period = self.control_period
             self._keep(stamp, *P.read_measurement_pairs(pairs, period if period == period else 0.0))
+        return True
+
+    def _on_measurement_frame(self, frame) -> bool:
+        """:meth:`_on_measurement_payload` for a plain AERO_MEAS read in C (:data:`step_codec.read_measurement`):
+        False for anything else, which then takes the Python path."""
+        v = np.empty(P.MEAS_N)
+        got = _read_measurement(frame, self.vehicle[0], self.vehicle[1], v)
+        if got is None:
+            return False
+        stamp, step, flags = got
+        if self._fresh(stamp):
+            period = self.control_period
+            self._keep(stamp, step, P.measurement_of_values(v, step, flags, period if period == period else 0.0),
+                       flags)
         return True
 
     def _fresh(self, stamp: int) -> bool:
@@ -420,17 +438,17 @@ class RemotePlant:
         trace = self.phases
         if trace is not None:
             called = time.monotonic_ns()
-        cmd = P.command_prepacked(stamp, volts, self.v_max, self.vehicle)
+        v = volts.tolist() if isinstance(volts, np.ndarray) else (volts[0], volts[1])   # a copy to resend
+        buf = step_codec.pack_command(self.channel, stamp, v, self.v_max, self.vehicle)
         sent = self.clock()
         if trace is None:
-            self._send(cmd)
+            self.channel.write(buf)
             stamps = None
         else:
-            buf = self.channel.pack(cmd)
             encoded = time.monotonic_ns()
             self.channel.write(buf)
             stamps = (called, encoded, time.monotonic_ns())
-        self._sending = (cmd, sent, stamps)
+        self._sending = ((stamp, v), sent, stamps)
         self.stats.compute_s.append(sent - arrival)        # after the send: off the critical path
 
     def receive_step(self) -> Measurement:
@@ -463,7 +481,8 @@ class RemotePlant:
         return m
 
     def _await_measurement(self, want: int, cmd):
-        """Lockstep: wait for the measurement of step ``want``, resending ``cmd`` every ``resend_s``.
+        """Lockstep: wait for the measurement of step ``want``, resending ``cmd`` (its ``(time_usec, volts)``)
+        every ``resend_s``.
 
         :meth:`_await` with its arguments fixed, written out because it runs once a step: building
         ``_await``'s condition, resender and message text every step costs the lockstep factor
@@ -485,7 +504,7 @@ class RemotePlant:
                                      f"{self.channel.link.spec.url} within {self.give_up_s:g} s.")
             if now >= next_resend:
                 self.stats.resent += 1
-                self._send(cmd)
+                self.channel.write(step_codec.pack_command(self.channel, cmd[0], cmd[1], self.v_max, self.vehicle))
                 next_resend = now + self.resend_s
             wait(channels, nap, spin)
 

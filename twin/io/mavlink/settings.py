@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from twin.core import params as paramsets
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.param_protocol import Param, ParamTable, f32
 
 #: ``PLANT_KIND`` codes: 0 the real stand (a Quanser card), 1 the MuJoCo twin, 2 the analytic model.
@@ -118,7 +119,7 @@ def identity_log_meta(v) -> dict:
     """What vehicle ``v``'s own log says of its plant: backend, parameter set and values (docs/mavlink.md §5)."""
     ident = identity_of(v).meta()
     return {"plant": ident["backend"], "params": ident["params"], "params_values": ident["params_values"],
-            "plant_engine": plant_engine(v)}
+            "plant_engine": plant_engine(v), "frame_codec": step_codec.ENGINE}
 
 
 def plant_engine(v) -> str | None:

@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.frames import Frame
 from twin.io.mavlink.links import MAX_READS_PER_CALL, Channel, lockstep_policy, wait, wait_until
 from twin.io.mavlink.param_protocol import ParamServer
@@ -59,6 +60,7 @@ REJECT_TEXT_INTERVAL_S = 1.0
 STAMP_MEMORY = 512
 _COMMAND_ID = mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
 _OWN_SYS, _OWN_COMP = P.VEHICLE_ID
+_read_command = step_codec.read_command
 
 
 class Vehicle:
@@ -135,6 +137,8 @@ class Vehicle:
                 control.link.stamp_rx = True
         self._phase_head = None      # (step, received, decoded) of the step being traced
         self._spin = lockstep_policy(control)
+        #: The control link's command read in C where it applies (:mod:`step_codec`), else None.
+        self._fast_command = self._on_command_frame if _read_command is not None else None
         self.armed = False
         self.failsafe: str | None = None
         self.controller_id: tuple[int, int] | None = None
@@ -262,10 +266,10 @@ class Vehicle:
         stamp = self.stamp
         now = self.clock()
         head = self._phase_head
+        buf = step_codec.pack_measurement(self.control, self.step_index, m, stamp, self._flags())
         if head is None:
-            self.control.send(P.measurement_message(self.step_index, m, stamp, self._flags()))
+            self.control.write(buf)
         else:
-            buf = self.control.pack(P.measurement_message(self.step_index, m, stamp, self._flags()))
             encoded = time.monotonic_ns()
             self.control.write(buf)
             sent = time.monotonic_ns()
@@ -377,6 +381,18 @@ class Vehicle:
         self.router.heard(self.control, sysid, compid)     # after: the measurement is already on its way
         return True
 
+    def _on_command_frame(self, frame) -> bool:
+        """:meth:`_on_command_payload` for a plain command read in C (:data:`step_codec.read_command`):
+        False for anything else (not addressed here, not exactly one frame, refused), which then takes
+        the Python path."""
+        got = _read_command(frame, _OWN_SYS, _OWN_COMP)
+        if got is None:
+            return False
+        sysid, compid, time_usec, u0, u1 = got
+        self._apply(self.control, (sysid, compid), time_usec, np.array((u0, u1)))
+        self.router.heard(self.control, sysid, compid)     # after: the measurement is already on its way
+        return True
+
     def _command(self, ch: Channel, who: tuple, time_usec: int, group: int, controls) -> None:
         """A command on the control link from ``who``: checked, then applied (lockstep: the step)."""
         try:
@@ -384,6 +400,10 @@ class Vehicle:
         except P.CommandRejected as exc:
             self._reject(exc.reason, str(exc))
             return
+        self._apply(ch, who, time_usec, u)
+
+    def _apply(self, ch: Channel, who: tuple, time_usec: int, u: np.ndarray) -> None:
+        """A command ``u`` (checked: :func:`protocol.read_controls`) from ``who``: applied if armed."""
         if not self.armed:
             self.stats.rejected["disarmed"] += 1
             return
@@ -555,7 +575,8 @@ class Vehicle:
         lockstep = self.mode == "lockstep"
         for ch in self.channels if channels is None else channels:
             if lockstep:
-                frames = ch.receive_one(_COMMAND_ID, self._on_command_payload) if ch is self.control \
+                frames = ch.receive_one(_COMMAND_ID, self._on_command_payload, self._fast_command) \
+                    if ch is self.control \
                     else ch.receive(1)
             else:
                 frames = ch.receive(MAX_READS_PER_CALL)
