@@ -21,6 +21,10 @@ import math
 import numpy as np
 
 
+_F64 = np.dtype(np.float64)
+_array = np.array
+
+
 class _Floats:
     """One rollout: pairs become two Python floats."""
 
@@ -31,6 +35,8 @@ class _Floats:
     @staticmethod
     def split(a) -> list:
         """The components of an array of shape ``(k,)`` as ``k`` floats."""
+        if type(a) is np.ndarray and a.dtype is _F64:    # the per-step case first: a dozen a step
+            return a.tolist()
         try:
             return a.tolist() if a.dtype == np.float64 else a.astype(float).tolist()
         except AttributeError:      # a tuple or list
@@ -39,7 +45,7 @@ class _Floats:
     @staticmethod
     def join(*parts) -> np.ndarray:
         """Floats back into one array of shape ``(len(parts),)``."""
-        return np.array(parts, dtype=float)
+        return _array(parts, float)     # positional: the keyword costs a fifth of the call
 
     @staticmethod
     def clip(x, lo, hi):
