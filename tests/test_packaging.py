@@ -117,7 +117,8 @@ def test_the_distributions_hold_every_file_read_at_run_time(dists):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = _package_data_files(ROOT)
     assert {"twin/models/aero.xml", "twin/models/scene.xml", "twin/sim/kernel/closed_loop.c",
-            "twin/core/paramsets/paper.toml", "twin/sim/scenario_files/case1.toml"} <= expected
+            "twin/io/mavlink/step_codec.c", "twin/core/paramsets/paper.toml",
+            "twin/sim/scenario_files/case1.toml"} <= expected
     assert expected <= names, f"missing from the wheel: {sorted(expected - names)}"
     assert not [n for n in names if n.endswith((".so", ".pyc"))]
     meta = zipfile.ZipFile(wheel).read(f"aero_twin-{twin.__version__}.dist-info/METADATA").decode()
