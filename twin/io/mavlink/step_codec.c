@@ -101,9 +101,20 @@ static int lone_payload(const uint8_t *d, Py_ssize_t n, uint32_t msgid, uint8_t 
     return 1;
 }
 
-static int get_bytes(PyObject *o, Py_buffer *view)
+/* lone_payload of the bytes-like ``o``, with the frame's source ids in ``*sysid``, ``*compid``: 1 if it is
+ * one, 0 if not, -1 (an exception set) if ``o`` has no buffer. */
+static int lone_of(PyObject *o, uint32_t msgid, uint8_t extra, Py_ssize_t size, uint8_t *out, Py_ssize_t out_len,
+                   int *sysid, int *compid)
 {
-    return PyObject_GetBuffer(o, view, PyBUF_SIMPLE);
+    Py_buffer in;
+    if (PyObject_GetBuffer(o, &in, PyBUF_SIMPLE) < 0)
+        return -1;
+    const uint8_t *d = (const uint8_t *)in.buf;
+    int ok = lone_payload(d, in.len, msgid, extra, size, out, out_len);
+    *sysid = ok ? d[5] : -1;
+    *compid = ok ? d[6] : -1;
+    PyBuffer_Release(&in);
+    return ok;
 }
 
 /* ``n`` doubles from ``o`` (a C-contiguous float64 buffer of exactly n, e.g. an ndarray) into ``out``;
@@ -130,10 +141,18 @@ static int doubles(PyObject *o, double *out, Py_ssize_t n, int *present)
     return ok ? 0 : -1;
 }
 
-static PyObject *need_configure(void)
+/* 1 when configure() has run and ``name`` got ``want`` arguments; else 0 with the exception set. */
+static int ready(const char *name, Py_ssize_t nargs, Py_ssize_t want)
 {
-    PyErr_SetString(PyExc_RuntimeError, "step_codec: configure() was not called");
-    return NULL;
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "step_codec: configure() was not called");
+        return 0;
+    }
+    if (nargs != want) {
+        PyErr_Format(PyExc_TypeError, "%s takes %zd arguments", name, want);
+        return 0;
+    }
+    return 1;
 }
 
 /* configure(cmd_id, cmd_extra, cmd_size, meas_id, meas_extra, meas_size, meas_name, meas_n,
@@ -172,12 +191,8 @@ static PyObject *py_configure(PyObject *self, PyObject *args)
  * -> the AERO_MEAS frame (protocol.measurement_message packed), or None (take the Python path). */
 static PyObject *py_pack_measurement(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured)
-        return need_configure();
-    if (nargs != 12) {
-        PyErr_SetString(PyExc_TypeError, "pack_measurement takes 12 arguments");
+    if (!ready("pack_measurement", nargs, 12))
         return NULL;
-    }
     int seq = (int)PyLong_AsLong(args[0]), sysid = (int)PyLong_AsLong(args[1]), compid = (int)PyLong_AsLong(args[2]);
     unsigned long long time_usec = PyLong_AsUnsignedLongLong(args[3]);
     long long step = PyLong_AsLongLong(args[4]);
@@ -215,24 +230,17 @@ static PyObject *py_pack_measurement(PyObject *self, PyObject *const *args, Py_s
  * frame from (sysid, compid) with a finite step (the Python path then reads it). */
 static PyObject *py_read_measurement(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured)
-        return need_configure();
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "read_measurement takes 4 arguments");
+    if (!ready("read_measurement", nargs, 4))
         return NULL;
-    }
     long sysid = PyLong_AsLong(args[1]), compid = PyLong_AsLong(args[2]);
     if (PyErr_Occurred())
         return NULL;
-    Py_buffer in;
-    if (get_bytes(args[0], &in) < 0)
-        return NULL;
     uint8_t p[MEAS_LEN];
-    const uint8_t *d = (const uint8_t *)in.buf;
-    int ok = lone_payload(d, in.len, meas_id, meas_extra, meas_size, p, MEAS_LEN) && d[5] == sysid && d[6] == compid &&
-             memcmp(p + 10, meas_name, 10) == 0;
-    PyBuffer_Release(&in);
-    if (!ok)
+    int from_sys, from_comp;
+    int ok = lone_of(args[0], meas_id, meas_extra, meas_size, p, MEAS_LEN, &from_sys, &from_comp);
+    if (ok < 0)
+        return NULL;
+    if (!ok || from_sys != sysid || from_comp != compid || memcmp(p + 10, meas_name, 10) != 0)
         Py_RETURN_NONE;
     double s[MEAS_N];
     for (int i = 0; i < MEAS_N; i++) {
@@ -268,12 +276,8 @@ static PyObject *py_read_measurement(PyObject *self, PyObject *const *args, Py_s
  * voltage, or a field out of its range: take the Python path). */
 static PyObject *py_pack_command(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured)
-        return need_configure();
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "pack_command takes 9 arguments");
+    if (!ready("pack_command", nargs, 9))
         return NULL;
-    }
     int seq = (int)PyLong_AsLong(args[0]), sysid = (int)PyLong_AsLong(args[1]), compid = (int)PyLong_AsLong(args[2]);
     unsigned long long time_usec = PyLong_AsUnsignedLongLong(args[3]);
     double v0 = PyFloat_AsDouble(args[4]), v1 = PyFloat_AsDouble(args[5]), v_max = PyFloat_AsDouble(args[6]);
@@ -309,23 +313,16 @@ static PyObject *py_pack_command(PyObject *self, PyObject *const *args, Py_ssize
  * controls[4..7] zero, |u| <= 1): the Python path then routes, refuses or counts it. */
 static PyObject *py_read_command(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (!configured)
-        return need_configure();
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "read_command takes 3 arguments");
+    if (!ready("read_command", nargs, 3))
         return NULL;
-    }
     long ts = PyLong_AsLong(args[1]), tc = PyLong_AsLong(args[2]);
     if (PyErr_Occurred())
         return NULL;
-    Py_buffer in;
-    if (get_bytes(args[0], &in) < 0)
-        return NULL;
     uint8_t p[CMD_LEN];
-    const uint8_t *d = (const uint8_t *)in.buf;
-    int ok = lone_payload(d, in.len, cmd_id, cmd_extra, cmd_size, p, CMD_LEN);
-    int sysid = ok ? d[5] : 0, compid = ok ? d[6] : 0;
-    PyBuffer_Release(&in);
+    int sysid, compid;
+    int ok = lone_of(args[0], cmd_id, cmd_extra, cmd_size, p, CMD_LEN, &sysid, &compid);
+    if (ok < 0)
+        return NULL;
     if (!ok || p[40] != 0 || p[41] != ts || p[42] != tc)
         Py_RETURN_NONE;
     float c[8];

@@ -21,14 +21,11 @@ path); without a compiler or Python headers the Python path is used and :data:`E
 
 from __future__ import annotations
 
-import hashlib
 import importlib.machinery
 import importlib.util
 import os
-import subprocess
 import sys
 import sysconfig
-import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -51,55 +48,27 @@ class CodecUnavailable(RuntimeError):
 
 def library_path() -> Path:
     """Where the extension for this source, compiler and Python is (or would be) cached."""
-    from twin.sim.kernel.build import cache_dir, compiler
-    h = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(CFLAGS).encode(), (compiler() or "none").encode(),
-                 sys.version.encode(), str(sysconfig.get_config_var("EXT_SUFFIX")).encode()):
-        h.update(part)
-        h.update(b"\0")
-    return cache_dir() / f"step_codec-{h.hexdigest()[:16]}.so"
+    from twin.sim.kernel.build import cached_library
+    return cached_library("step_codec", SOURCE.read_bytes(), " ".join(CFLAGS).encode(), sys.version.encode(),
+                          str(sysconfig.get_config_var("EXT_SUFFIX")).encode())
 
 
 def build(force: bool = False) -> Path:
-    """Compile the extension if it is not cached yet; return its path (temporary name, then renamed).
+    """Compile the extension if it is not cached yet; return its path.
 
     Raises
     ------
     CodecUnavailable
         No compiler, no Python headers, an unwritable cache, or a compiler error (its first line).
     """
-    from twin.sim.kernel.build import compiler
+    from twin.sim.kernel.build import compile_into
     out = library_path()
     if out.is_file() and not force:
         return out
-    cc = compiler()
-    if cc is None:
-        raise CodecUnavailable("no C compiler (cc or gcc, or $CC) is on the PATH to build the step codec.")
     include = sysconfig.get_paths()["include"]
     if not os.path.isfile(os.path.join(include, "Python.h")):
         raise CodecUnavailable(f"this Python's headers are not installed (no Python.h in {include}).")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".step_codec-", suffix=".so", dir=out.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise CodecUnavailable(f"cannot write the step codec to {out.parent}: {exc.strerror or exc}.") from exc
-    print(f"aero-twin: compiling the step codec with {cc} into {out.parent} (once).", file=sys.stderr, flush=True)
-    try:
-        with resources.as_file(SOURCE) as source:
-            try:
-                proc = subprocess.run([cc, *CFLAGS, f"-I{include}", str(source), "-o", tmp, "-lm"],
-                                      capture_output=True, text=True)
-            except OSError as exc:
-                raise CodecUnavailable(f"cannot run the C compiler {cc}: {exc.strerror or exc}.") from exc
-        if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise CodecUnavailable(f"the C compiler failed on {SOURCE.name}: {first}")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    return compile_into(out, SOURCE, [*CFLAGS, f"-I{include}"], ["-lm"], "the step codec", CodecUnavailable)
 
 
 def load():

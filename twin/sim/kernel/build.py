@@ -87,12 +87,18 @@ def cache_dir() -> Path:
 def library_path() -> Path:
     """Where the library for this source, compiler and MuJoCo is (or would be) cached."""
     import mujoco
-    cc = compiler() or "none"
+    return cached_library("closed_loop", SOURCE.read_bytes(), " ".join((*CFLAGS, *row_flags())).encode(),
+                          mujoco.__version__.encode())
+
+
+def cached_library(stem: str, *parts: bytes) -> Path:
+    """``STEM-HASH.so`` in :func:`cache_dir`, the hash of ``parts`` (the source, the flags, what it is built
+    against) and of the compiler: a change of any of them names another file, so it is rebuilt."""
     h = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join((*CFLAGS, *row_flags())).encode(), cc.encode(), mujoco.__version__.encode()):
+    for part in (*parts, (compiler() or "none").encode()):
         h.update(part)
         h.update(b"\0")
-    return cache_dir() / f"closed_loop-{h.hexdigest()[:16]}.so"
+    return cache_dir() / f"{stem}-{h.hexdigest()[:16]}.so"
 
 
 def build(force: bool = False) -> Path:
@@ -106,30 +112,49 @@ def build(force: bool = False) -> Path:
     out = library_path()
     if out.is_file() and not force:
         return out
-    cc = compiler()
-    if cc is None:
+    if compiler() is None:
         raise KernelUnavailable("no C compiler (cc or gcc, or $CC) is on the PATH to build the compiled loop.")
     include, libdir, libname = _mujoco_paths()
+    import mujoco
+    return compile_into(out, SOURCE, [*CFLAGS, *row_flags(), f"-I{include}"],
+                        [f"-L{libdir}", f"-l:{libname}", f"-Wl,-rpath,{libdir}", "-lm"],
+                        f"the compiled loop for MuJoCo {mujoco.__version__}", KernelUnavailable)
+
+
+def compile_into(out: Path, source, before: list[str], after: list[str], what: str, error=KernelUnavailable) -> Path:
+    """Compile the C file ``source`` (package data) into the shared library ``out``; return ``out``.
+
+    The command is ``cc *before source -o TMP *after``. The library is written to a temporary name
+    in ``out``'s directory and renamed into place, so processes building at once never load a
+    half-written file; one line on stderr says what is compiled. The compiled loop and the step
+    codec (:mod:`twin.io.mavlink.step_codec`) are built so.
+
+    Raises
+    ------
+    error
+        (one sentence, naming ``what``) no compiler, an unwritable directory, or a compiler error (its
+        first line).
+    """
+    cc = compiler()
+    if cc is None:
+        raise error(f"no C compiler (cc or gcc, or $CC) is on the PATH to build {what}.")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".closed_loop-", suffix=".so", dir=out.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}-", suffix=".so", dir=out.parent)
         os.close(fd)
     except OSError as exc:
-        raise KernelUnavailable(f"cannot write the compiled loop to {out.parent}: {exc.strerror or exc}.") from exc
-    import mujoco
-    print(f"aero-twin: compiling the compiled loop for MuJoCo {mujoco.__version__} with {cc} into {out.parent} "
-          f"(once; later runs load it from there).", file=sys.stderr, flush=True)
+        raise error(f"cannot write {what} to {out.parent}: {exc.strerror or exc}.") from exc
+    print(f"aero-twin: compiling {what} with {cc} into {out.parent} (once; later runs load it from there).",
+          file=sys.stderr, flush=True)
     try:
         try:
-            with resources.as_file(SOURCE) as source:
-                cmd = [cc, *CFLAGS, *row_flags(), f"-I{include}", str(source), "-o", tmp, f"-L{libdir}",
-                       f"-l:{libname}", f"-Wl,-rpath,{libdir}", "-lm"]
-                proc = subprocess.run(cmd, capture_output=True, text=True)
+            with resources.as_file(source) as path:
+                proc = subprocess.run([cc, *before, str(path), "-o", tmp, *after], capture_output=True, text=True)
         except OSError as exc:
-            raise KernelUnavailable(f"cannot run the C compiler {cc}: {exc.strerror or exc}.") from exc
+            raise error(f"cannot run the C compiler {cc}: {exc.strerror or exc}.") from exc
         if proc.returncode != 0:
             first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise KernelUnavailable(f"the C compiler failed on {SOURCE.name}: {first}")
+            raise error(f"the C compiler failed on {source.name}: {first}")
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
