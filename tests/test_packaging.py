@@ -69,7 +69,9 @@ def test_this_environment_has_the_locked_versions():
 
 
 def _run(cmd, *, cwd, env=None, timeout=600):
-    e = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    # a fresh user's environment: no other checkout's paths, no kernel cache or step codec set elsewhere
+    e = {k: v for k, v in os.environ.items()
+         if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "AERO_TWIN_KERNEL_CACHE", "AERO_TWIN_STEP_CODEC")}
     e.update(env or {})
     return subprocess.run([str(c) for c in cmd], cwd=cwd, env=e, capture_output=True, text=True, timeout=timeout)
 
@@ -163,6 +165,11 @@ def test_the_installed_wheel_runs_from_any_directory(venv, tmp_path):
     assert p.returncode == 0 and "compiling" not in p.stderr, p.stderr
     s2 = json.loads((tmp_path / "r2" / "summary.json").read_text())
     assert s2["rms_error_deg"] == s["rms_error_deg"]
+    # the step codec (the lockstep's per-step frames in C) is built from the wheel's source into the same cache
+    p = _run([bin_ / "python", "-c", "from twin.io.mavlink import step_codec as s; print(s.ENGINE, s.library_path())"],
+             cwd=tmp_path, env=env)
+    assert p.returncode == 0 and p.stdout.split()[0] == "c", p.stdout + p.stderr
+    assert Path(p.stdout.split()[1]).is_file() and Path(p.stdout.split()[1]).is_relative_to(tmp_path / "cache")
 
     # no compiler: auto says it ran the Python loop; --engine compiled is one sentence and exit 2.
     nocc = {**env, "CC": str(tmp_path / "no-such-cc"), "XDG_CACHE_HOME": str(tmp_path / "empty-cache")}
