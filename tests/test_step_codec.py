@@ -260,3 +260,18 @@ def test_fly_over_shared_memory_is_the_same_run_whichever_codec_does_the_frames(
     if reference is not None:
         for ch in ("theta", "psi", "theta_dot", "psi_dot", "v_p", "v_y", "ctrl.k_p1", "ctrl.dhat_y"):
             assert np.array_equal(reference[ch], rec[ch]), ch
+
+
+@pytest.mark.parametrize("value, engine", [("python", "python"), ("fast", step_codec.ENGINE)])
+def test_the_switch_is_read_and_a_wrong_value_is_named(value, engine):
+    import os
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", "from twin.io.mavlink import step_codec as s; print(s.ENGINE_DETAIL)"],
+                       env={**os.environ, step_codec.ENV: value}, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split()[0] == engine
+    if value == "fast":
+        assert "AERO_TWIN_STEP_CODEC must be 'c' or 'python', not 'fast'" in p.stderr
+    else:
+        assert p.stdout.strip() == "python (AERO_TWIN_STEP_CODEC=python)" and p.stderr == ""

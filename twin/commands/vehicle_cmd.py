@@ -216,7 +216,7 @@ def main(args) -> int:
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
         if not args.quiet:
             engine = f", {plant_engine(vehicle)} steps" if simulated else ""
-            engine += f", frames in {step_codec.ENGINE}"
+            engine += f", frames in {step_codec.ENGINE_DETAIL}"
             print(f"vehicle: {args.backend} ({args.params if simulated else args.card}{engine}) {args.mode} at "
                   f"{args.rate:g} Hz; controller on {args.listen}; ground stations on "
                   f"{', '.join(gcs_urls) or 'none'}{'; signed control link' if key else ''}; "

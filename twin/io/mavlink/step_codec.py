@@ -15,7 +15,7 @@ vehicle must refuse); the callers then take the Python path, which does what it 
 the C never decides a refusal, and tests/test_step_codec.py checks that both paths give the same
 bytes and the same values (and pymavlink's bytes).
 
-``AERO_TWIN_STEP_CODEC=python`` turns the C off (the bench's comparison, the tests of the Python
+``AERO_TWIN_STEP_CODEC=python`` turns the C off (``c``, the default, uses it where it builds) (the bench's comparison, the tests of the Python
 path); without a compiler or Python headers the Python path is used and :data:`ENGINE` says so.
 """
 
@@ -96,8 +96,12 @@ def load():
 
 
 def _loaded():
-    if os.environ.get(ENV, "").strip().lower() == "python":
+    asked = os.environ.get(ENV, "").strip().lower()
+    if asked == "python":
         return None, "python (AERO_TWIN_STEP_CODEC=python)"
+    if asked not in ("", "c"):
+        print(f"aero-twin: {ENV} must be 'c' or 'python', not {os.environ[ENV]!r}; using c where it builds.",
+              file=sys.stderr, flush=True)
     try:
         return load(), "c"
     except CodecUnavailable as exc:
