@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -51,7 +54,7 @@ def _channel(ids=P.VEHICLE_ID, seq=0) -> Channel:
 
 def test_the_c_path_is_what_runs_here():
     """With a compiler (CI has one) and no AERO_TWIN_STEP_CODEC=python, the frames are done in C."""
-    if compiler() is not None and step_codec.os.environ.get(step_codec.ENV, "") != "python":
+    if compiler() is not None and os.environ.get(step_codec.ENV, "") != "python":
         assert step_codec.ENGINE == "c", step_codec.ENGINE_DETAIL
     assert step_codec.ENGINE in ("c", "python") and step_codec.ENGINE_DETAIL.startswith(step_codec.ENGINE)
 
@@ -264,9 +267,6 @@ def test_fly_over_shared_memory_is_the_same_run_whichever_codec_does_the_frames(
 
 @pytest.mark.parametrize("value, engine", [("python", "python"), ("fast", step_codec.ENGINE)])
 def test_the_switch_is_read_and_a_wrong_value_is_named(value, engine):
-    import os
-    import subprocess
-    import sys
     p = subprocess.run([sys.executable, "-c", "from twin.io.mavlink import step_codec as s; print(s.ENGINE_DETAIL)"],
                        env={**os.environ, step_codec.ENV: value}, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
