@@ -144,11 +144,13 @@ class LossyProxy:
 
 
 @contextlib.contextmanager
-def vehicle_process(port: int, cmd_timeout: float):
+def vehicle_process(port: int, cmd_timeout: float, hb_timeout: float | None = None):
     """``aero-twin vehicle`` (analytic, realtime) in its own process, stopped by SIGTERM or its --duration."""
     cmd = [sys.executable, "-m", "twin", "vehicle", "--backend", "analytic", "--mode", "realtime",
            "--rate", str(RATE_HZ), "--listen", f"udpin:127.0.0.1:{port}", "--no-gcs", "--no-log", "--duration", "40",
            "--cmd-timeout", str(cmd_timeout), "--quiet"]
+    if hb_timeout is not None:
+        cmd += ["--hb-timeout", str(hb_timeout)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc
@@ -163,9 +165,13 @@ def test_dropped_packets_keep_the_loop_stable_and_the_failsafe_correct(drop):
     # vehicle process and the proxy thread (which shares the loop's GIL), and must not mistake a
     # scheduling stall for a lost link (with 0.1 s it failed once in a full-suite run); cutting the
     # commands below still has to trip it, within the 2 s the test allows.
+    # The heartbeat failsafe is set to 10 s: the proxy drops the controller's 1-Hz HEARTBEAT as often as any
+    # datagram, and at 30 % three in a row (p = 0.027) trip the default 3 s, as they should; this test is about
+    # the command path and its watchdog (a fresh clone failed so once, on 2026-12-22).
     port = free_port()
     ref = Reference(AxisSignal("constant", offset=math.radians(8)), AxisSignal("constant", offset=math.radians(20)))
-    with vehicle_process(port, cmd_timeout=0.25), LossyProxy(port, drop, seed=int(drop * 100)) as proxy:
+    with vehicle_process(port, cmd_timeout=0.25, hb_timeout=10.0), \
+            LossyProxy(port, drop, seed=int(drop * 100)) as proxy:
         ch = open_channel(f"udpout:127.0.0.1:{proxy.port}", "control", *P.CONTROLLER_ID)
         try:
             plant = RemotePlant(ch, connect_timeout_s=15.0, resend_s=0.05)
