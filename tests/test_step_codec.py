@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 import subprocess
 import sys
 
@@ -109,6 +110,14 @@ def test_what_the_c_cannot_pack_goes_the_python_way_and_comes_out_the_same():
                 step_codec.pack_measurement(a, 5, m, 5, 0)
         else:
             assert step_codec.pack_measurement(a, 5, m, 5, 0) == want
+    for seq, sysid, compid in [(256, 1, 1), (0, 300, 1), (0, 1, -1)]:   # header bytes out of range: Python raises
+        assert C.pack_measurement(seq, sysid, compid, 5, 5, 0, np.zeros(2), np.zeros(2), None, None, None,
+                                  None) is None
+        assert C.pack_command(seq, sysid, compid, 5, 1.0, 1.0, 24.0, 1, 1) is None
+        a = _channel()
+        a.mav.seq, a.mav.srcSystem, a.mav.srcComponent = seq, sysid, compid
+        with pytest.raises(struct.error):         # the Python path's packer, as before
+            step_codec.pack_measurement(a, 5, Measurement(0.0, np.zeros(2), np.zeros(2)), 5, 0)
     signed = _channel()
     enable_outgoing(signed.mav, bytes(32), 0)
     signed.key = bytes(32)

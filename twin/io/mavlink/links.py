@@ -510,12 +510,11 @@ class Channel:
             return []
         source, chunk = got[0]
         if source is None and self.verifier is None:
-            if fast is not None and fast(chunk):
-                self.parser.counters.frames += 1
-                self._counted([None])
-                return []
-            payload = lone_payload(chunk, msgid)
-            if payload is not None and handler(payload, chunk[5], chunk[6]):
+            handled = fast is not None and fast(chunk)
+            if not handled:
+                payload = lone_payload(chunk, msgid)
+                handled = payload is not None and handler(payload, chunk[5], chunk[6])
+            if handled:
                 self.parser.counters.frames += 1
                 self._counted([None])
                 return []

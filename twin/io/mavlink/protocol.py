@@ -90,9 +90,9 @@ _NAN2 = (math.nan,) * 2
 
 
 #: How many doubles AERO_MEAS carries.
-MEAS_N = _MEAS_N = len(MEAS_LAYOUT)
-_MEAS_HI = struct.Struct(f"<{_MEAS_N}f")          # the values rounded to float32, and back
-_MEAS_PAIRS = struct.Struct(f"<{2 * _MEAS_N}f")   # (hi, lo) per value, in MEAS_LAYOUT order
+MEAS_N = len(MEAS_LAYOUT)
+_MEAS_HI = struct.Struct(f"<{MEAS_N}f")          # the values rounded to float32, and back
+_MEAS_PAIRS = struct.Struct(f"<{2 * MEAS_N}f")   # (hi, lo) per value, in MEAS_LAYOUT order
 _MEAS_PAD = b"\0" * (_MEAS_HEAD.size + _MEAS_PAIRS.size)
 _MEAS_LEN = len(_MEAS_PAD)
 _MEAS_NAME_FIELD = _MEAS_NAME.ljust(10, b"\0")       # char[10] as it is on the wire
@@ -115,7 +115,7 @@ def measurement_message(step: int, m: Measurement, time_usec: int, flags: int) -
     values += dist.tolist() if dist is not None else _NAN2
     values.append(float(flags | (FLAG_STATE if state is not None else 0) | (FLAG_ACCEL if accel is not None else 0)
                         | (FLAG_DIST if dist is not None else 0)))
-    pairs = [0.0] * (2 * _MEAS_N)
+    pairs = [0.0] * (2 * MEAS_N)
     try:
         pairs[0::2] = hi = _MEAS_HI.unpack(_MEAS_HI.pack(*values))
     except OverflowError:      # a finite value beyond float32: split_double makes it +-inf (and lo NaN)
@@ -132,7 +132,7 @@ def read_measurement(msg, control_period: float) -> tuple[int, Measurement, int]
     raw = getattr(msg, "payload_v2", None)    # set by twin.io.mavlink.frames' decoder: the payload bytes
     if raw is not None and len(raw) >= _MEAS_HEAD.size:
         return _measurement_of(_meas_pairs(raw), control_period)
-    return _measurement_of([float(x) for x in msg.data[:2 * _MEAS_N]], control_period)
+    return _measurement_of([float(x) for x in msg.data[:2 * MEAS_N]], control_period)
 
 
 def measurement_payload(payload: bytes) -> tuple[int, tuple] | None:

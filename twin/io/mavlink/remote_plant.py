@@ -190,8 +190,7 @@ class RemotePlant:
             return
         stamp = int(msg.time_usec)
         if self._fresh(stamp):
-            period = self.control_period
-            self._keep(stamp, *P.read_measurement(msg, period if period == period else 0.0))   # NaN until connected
+            self._keep(stamp, *P.read_measurement(msg, self._period_for_t()))
 
     def _on_measurement_payload(self, payload, sysid: int, compid: int) -> bool:
         """The lockstep read of AERO_MEAS (:meth:`~twin.io.mavlink.links.Channel.receive_one`); False
@@ -203,8 +202,7 @@ class RemotePlant:
             return False
         stamp, pairs = got
         if self._fresh(stamp):
-            period = self.control_period
-            self._keep(stamp, *P.read_measurement_pairs(pairs, period if period == period else 0.0))
+            self._keep(stamp, *P.read_measurement_pairs(pairs, self._period_for_t()))
         return True
 
     def _on_measurement_frame(self, frame) -> bool:
@@ -216,10 +214,13 @@ class RemotePlant:
             return False
         stamp, step, flags = got
         if self._fresh(stamp):
-            period = self.control_period
-            self._keep(stamp, step, P.measurement_of_values(v, step, flags, period if period == period else 0.0),
-                       flags)
+            self._keep(stamp, step, P.measurement_of_values(v, step, flags, self._period_for_t()), flags)
         return True
+
+    def _period_for_t(self) -> float:
+        """The control period that a measurement's ``t = step * period`` uses: 0 until connected (it is NaN)."""
+        period = self.control_period
+        return period if period == period else 0.0
 
     def _fresh(self, stamp: int) -> bool:
         """Note a measurement's stamp; False (counted stale) if it is from before the last reset."""

@@ -54,8 +54,14 @@ static uint16_t crc16(const uint8_t *p, Py_ssize_t n, uint16_t crc)
     return crc;
 }
 
+/* 1 when seq and the ids fit their header bytes (else the Python path's struct.pack raises, and says so). */
+static int header_ok(long seq, long sysid, long compid)
+{
+    return seq >= 0 && seq <= 255 && sysid >= 0 && sysid <= 255 && compid >= 0 && compid <= 255;
+}
+
 /* A frame of ``payload`` (trailing zeros trimmed, at least one byte kept) as bytes. */
-static PyObject *frame(const uint8_t *payload, Py_ssize_t len, int seq, int sysid, int compid, uint32_t msgid,
+static PyObject *frame(const uint8_t *payload, Py_ssize_t len, long seq, long sysid, long compid, uint32_t msgid,
                        uint8_t extra)
 {
     while (len > 1 && payload[len - 1] == 0)
@@ -193,7 +199,7 @@ static PyObject *py_pack_measurement(PyObject *self, PyObject *const *args, Py_s
 {
     if (!ready("pack_measurement", nargs, 12))
         return NULL;
-    int seq = (int)PyLong_AsLong(args[0]), sysid = (int)PyLong_AsLong(args[1]), compid = (int)PyLong_AsLong(args[2]);
+    long seq = PyLong_AsLong(args[0]), sysid = PyLong_AsLong(args[1]), compid = PyLong_AsLong(args[2]);
     unsigned long long time_usec = PyLong_AsUnsignedLongLong(args[3]);
     long long step = PyLong_AsLongLong(args[4]);
     long flags = PyLong_AsLong(args[5]);
@@ -201,6 +207,8 @@ static PyObject *py_pack_measurement(PyObject *self, PyObject *const *args, Py_s
         PyErr_Clear();
         Py_RETURN_NONE;
     }
+    if (!header_ok(seq, sysid, compid))
+        Py_RETURN_NONE;
     double v[MEAS_N];
     int has_state, has_accel, has_dist, present;
     v[0] = (double)step;
@@ -249,8 +257,9 @@ static PyObject *py_read_measurement(PyObject *self, PyObject *const *args, Py_s
         memcpy(&lo, p + MEAS_HEAD + 8 * i + 4, 4);
         s[i] = (double)hi + (double)lo;
     }
-    if (!isfinite(s[0]) || fabs(s[0]) > 9.0e15)
-        Py_RETURN_NONE;
+    double last = s[MEAS_N - 1];
+    if (!isfinite(s[0]) || fabs(s[0]) > 9.0e15 || (isfinite(last) && fabs(last) > 1.0e15))
+        Py_RETURN_NONE;             /* a step or flags no integer holds: the Python path says what it says */
     Py_buffer out;
     if (PyObject_GetBuffer(args[3], &out, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
         return NULL;
@@ -264,9 +273,6 @@ static PyObject *py_read_measurement(PyObject *self, PyObject *const *args, Py_s
     uint64_t time_usec;
     memcpy(&time_usec, p, 8);
     long long step = (long long)nearbyint(s[0]);          /* Python's round(): half to even */
-    double last = s[MEAS_N - 1];
-    if (isfinite(last) && fabs(last) > 1.0e15)
-        Py_RETURN_NONE;
     long flags = isfinite(last) ? (long)nearbyint(last) : 0;
     return Py_BuildValue("(KLl)", (unsigned long long)time_usec, step, flags);
 }
@@ -278,7 +284,7 @@ static PyObject *py_pack_command(PyObject *self, PyObject *const *args, Py_ssize
 {
     if (!ready("pack_command", nargs, 9))
         return NULL;
-    int seq = (int)PyLong_AsLong(args[0]), sysid = (int)PyLong_AsLong(args[1]), compid = (int)PyLong_AsLong(args[2]);
+    long seq = PyLong_AsLong(args[0]), sysid = PyLong_AsLong(args[1]), compid = PyLong_AsLong(args[2]);
     unsigned long long time_usec = PyLong_AsUnsignedLongLong(args[3]);
     double v0 = PyFloat_AsDouble(args[4]), v1 = PyFloat_AsDouble(args[5]), v_max = PyFloat_AsDouble(args[6]);
     long ts = PyLong_AsLong(args[7]), tc = PyLong_AsLong(args[8]);
@@ -286,7 +292,7 @@ static PyObject *py_pack_command(PyObject *self, PyObject *const *args, Py_ssize
         PyErr_Clear();
         Py_RETURN_NONE;
     }
-    if (ts < 0 || ts > 255 || tc < 0 || tc > 255)
+    if (!header_ok(seq, sysid, compid) || ts < 0 || ts > 255 || tc < 0 || tc > 255)
         Py_RETURN_NONE;
     double u0 = v0 / v_max, u1 = v1 / v_max;
     if (!isfinite(u0) || !isfinite(u1))
