@@ -304,10 +304,11 @@ class ControllerParams:
         return pending.ok, pending.why
 
     def subscribed(self, fox_names, on: bool) -> None:
-        """Foxglove clients (un)subscribe to these names: the controller's among them are refreshed."""
-        if not any(n.startswith(PREFIX) for n in fox_names):
-            return
-        try:
-            self.mailbox.call(lambda: self._subscribe(list(fox_names), on))
-        except MailboxClosed:
-            pass
+        """Foxglove clients (un)subscribe to these names: the controller's among them are refreshed.
+
+        Posted, not waited for: the SDK calls this holding a lock that the vehicle's thread needs to
+        publish parameter values, so waiting here stalled the vehicle (and lost the subscription) for
+        the mailbox's 2-s timeout whenever the controller's values were being published."""
+        if any(n.startswith(PREFIX) for n in fox_names):
+            names = list(fox_names)
+            self.mailbox.post(lambda: self._subscribe(names, on))

@@ -4,7 +4,7 @@ The Foxglove SDK calls parameter and service handlers on its own threads, while 
 run's loop) changes its parameters, arms and resets only in its own thread, between control steps,
 where the MAVLink handlers run too. A :class:`Mailbox` joins the two: :meth:`Mailbox.call` (an SDK
 thread) queues a function and waits for its result; :meth:`Mailbox.run_pending` (the owner, once a
-tick) runs what waits. So a change from Foxglove and one from MAVLink never interleave, and both go
+tick) runs what waits (:meth:`Mailbox.post` queues one without waiting). So a change from Foxglove and one from MAVLink never interleave, and both go
 through the same code.
 """
 
@@ -63,6 +63,17 @@ class Mailbox:
         if req.error is not None:
             raise req.error
         return req.value
+
+    def post(self, fn: Callable) -> None:
+        """Queue ``fn()`` for the owner's thread without waiting for it (nothing to answer).
+
+        For an SDK callback that must not block: the SDK may hold a lock of its own while it calls
+        one (a parameter subscription does), which the owner needs to publish, so waiting for the
+        owner there stalls both until :meth:`call`'s timeout. Requests still run in order, so a later
+        :meth:`call` from the same client sees ``fn`` done. After :meth:`close` it is dropped.
+        """
+        if self._closed is None:
+            self._queue.append(_Request(fn))
 
     def run_pending(self) -> int:
         """Carry out every waiting request (the owner's thread); returns how many ran."""
