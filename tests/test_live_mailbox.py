@@ -62,3 +62,10 @@ def test_after_close_a_post_is_dropped_and_a_call_refused():
     assert box.run_pending() == 0 and ran == []
     with pytest.raises(MailboxClosed, match="stopped"):
         box.call(lambda: 1)
+
+
+def test_what_a_posted_request_raises_is_raised_in_the_owners_thread_not_lost():
+    box = Mailbox()
+    box.post(lambda: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        box.run_pending()

@@ -3,9 +3,9 @@
 The Foxglove SDK calls parameter and service handlers on its own threads, while the vehicle (or a
 run's loop) changes its parameters, arms and resets only in its own thread, between control steps,
 where the MAVLink handlers run too. A :class:`Mailbox` joins the two: :meth:`Mailbox.call` (an SDK
-thread) queues a function and waits for its result; :meth:`Mailbox.run_pending` (the owner, once a
-tick) runs what waits (:meth:`Mailbox.post` queues one without waiting). So a change from Foxglove and one from MAVLink never interleave, and both go
-through the same code.
+thread) queues a function and waits for its result, :meth:`Mailbox.post` queues one without waiting;
+:meth:`Mailbox.run_pending` (the owner, once a tick) runs what waits. So a change from Foxglove and one
+from MAVLink never interleave, and both go through the same code.
 """
 
 from __future__ import annotations
@@ -24,10 +24,11 @@ class MailboxClosed(RuntimeError):
 
 
 class _Request:
-    __slots__ = ("fn", "done", "value", "error", "cancelled", "lock")
+    __slots__ = ("fn", "posted", "done", "value", "error", "cancelled", "lock")
 
-    def __init__(self, fn):
+    def __init__(self, fn, posted: bool = False):
         self.fn = fn
+        self.posted = posted        # nobody waits for it: its exception is the owner's to raise
         self.done = threading.Event()
         self.value = None
         self.error: BaseException | None = None
@@ -71,15 +72,27 @@ class Mailbox:
         one (a parameter subscription does), which the owner needs to publish, so waiting for the
         owner there stalls both until :meth:`call`'s timeout. Requests still run in order, so a later
         :meth:`call` from the same client sees ``fn`` done. After :meth:`close` it is dropped.
+        Nobody is there to be handed an exception of ``fn``'s, so it is raised in the owner's thread
+        by :meth:`run_pending` (an internal fault, not lost).
         """
         if self._closed is None:
-            self._queue.append(_Request(fn))
+            self._queue.append(_Request(fn, posted=True))
 
     def run_pending(self) -> int:
-        """Carry out every waiting request (the owner's thread); returns how many ran."""
+        """Carry out every waiting request (the owner's thread); returns how many ran.
+
+        Raises
+        ------
+        Exception
+            What a posted request raised (a called one's exception goes to its caller instead).
+        """
         n = 0
         while self._queue:
             req = self._queue.popleft()
+            if req.posted:
+                req.fn()
+                n += 1
+                continue
             with req.lock:
                 if req.cancelled:
                     continue
