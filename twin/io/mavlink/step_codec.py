@@ -15,8 +15,9 @@ vehicle must refuse); the callers then take the Python path, which does what it 
 the C never decides a refusal, and tests/test_step_codec.py checks that both paths give the same
 bytes and the same values (and pymavlink's bytes).
 
-``AERO_TWIN_STEP_CODEC=python`` turns the C off (``c``, the default, uses it where it builds) (the bench's comparison, the tests of the Python
-path); without a compiler or Python headers the Python path is used and :data:`ENGINE` says so.
+``AERO_TWIN_STEP_CODEC=python`` turns the C off (the bench's comparison, the tests of the Python path);
+``c``, the default, uses it where it builds. Without a compiler or Python headers the Python path is
+used and :data:`ENGINE` says so.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import sysconfig
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from twin.io.mavlink import protocol as P
@@ -130,10 +130,11 @@ def pack_measurement(ch, step: int, m, time_usec: int, flags: int) -> bytes:
 
 
 def pack_command(ch, time_usec: int, volts, v_max: float, target) -> bytes:
-    """The command frame for channel ``ch`` (:func:`protocol.command_prepacked` packed by ``ch.pack``)."""
+    """The command frame for channel ``ch`` (:func:`protocol.command_prepacked` packed by ``ch.pack``);
+    ``volts`` is the pair of Python floats, V (the caller keeps it to resend)."""
     if _C is not None and ch.key is None:
         mav = ch.mav
-        v0, v1 = volts.tolist() if isinstance(volts, np.ndarray) else (volts[0], volts[1])
+        v0, v1 = volts
         buf = _C.pack_command(mav.seq, mav.srcSystem, mav.srcComponent, time_usec, v0, v1, v_max, target[0],
                               target[1])
         if buf is not None:
@@ -149,7 +150,6 @@ read_measurement = _C.read_measurement if _C is not None else None
 #: ``read_command(frame, target_system, target_component)``: ``(sysid, compid, time_usec, u0, u1)`` of a
 #: command the vehicle accepts as it is, or None (take the general path). None when the C path is off.
 read_command = _C.read_command if _C is not None else None
-
 
 
 def main() -> int:
