@@ -154,6 +154,35 @@ def test_one_controller_at_a_time_and_one_vehicle_per_name():
         server.close()
 
 
+def test_a_segment_is_visible_by_its_name_only_once_it_is_whole(monkeypatch):
+    """A controller waits for the segment's name (wait_served), then attaches: were the name there
+    before the header, it would be refused as "not an aero-twin shared-memory link" (a benchmark
+    under load was, once)."""
+    name = _name("whole")
+    path = shm_link.segment_path(name)
+    seen = []
+    real_ftruncate = os.ftruncate
+
+    def ftruncate(fd, size):
+        seen.append(os.path.exists(path))     # while the segment is being made
+        return real_ftruncate(fd, size)
+    monkeypatch.setattr(shm_link.os, "ftruncate", ftruncate)
+    server = open_link(f"shm:{name}", serve=True)
+    monkeypatch.undo()
+    try:
+        assert seen == [False]
+        assert shm_link.wait_served(name, 1.0)
+        with open(path, "rb") as f:
+            assert f.read(8) == shm_link.MAGIC
+        assert not [p for p in os.listdir(os.path.dirname(path)) if p.startswith(os.path.basename(path) + ".")
+                    and p.endswith(".part")]
+        client = open_link(f"shm:{name}")
+        client.close()
+    finally:
+        server.close()
+    assert not os.path.exists(path)
+
+
 @pytest.mark.parametrize("url", ["shm:", "shm:has space", "shm:" + "x" * 65, "shm:a/b"])
 def test_bad_names_are_refused_in_one_sentence(url):
     with pytest.raises(UserError, match="expected shm:NAME"):

@@ -143,6 +143,9 @@ class ShmLink:
                 self._attach()
         except BaseException:
             self._close_fds()
+            if self.mm is not None:
+                self.mm.close()
+                self.mm = None
             raise
         # ring indices: what this side reads (rx) and writes (tx)
         rx, tx = (_RINGS[0], _RINGS[1]) if serve else (_RINGS[1], _RINGS[0])
@@ -180,17 +183,33 @@ class ShmLink:
                 os.mkfifo(bell, 0o600)
             except OSError as exc:
                 raise UserError(f"link '{self.spec.url}': cannot create {bell} ({exc.strerror}).") from None
+        # Made whole under a name of its own, then linked into place: a controller that sees the
+        # segment's name (wait_served) finds its header and the server's pid already written.
+        part = f"{self.path}.{os.getpid()}.part"
         try:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                os.unlink(part)
+            except FileNotFoundError:
+                pass
+            fd = os.open(part, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                os.ftruncate(fd, _SIZE)
+                self.mm = mmap.mmap(fd, _SIZE)
+            finally:
+                os.close(fd)
+            _HEADER.pack_into(self.mm, 0, MAGIC, VERSION, SLOTS, SLOT_SIZE)
+            _U64.pack_into(self.mm, _SERVER_PID, os.getpid())
+            os.link(part, self.path)           # fails if another vehicle created it meanwhile
+        except FileExistsError:
+            raise UserError(f"link '{self.spec.url}': another process created {self.path} just now; "
+                            "pick another name.") from None
         except OSError as exc:
             raise UserError(f"link '{self.spec.url}': cannot create {self.path} ({exc.strerror}).") from None
-        try:
-            os.ftruncate(fd, _SIZE)
-            self.mm = mmap.mmap(fd, _SIZE)
         finally:
-            os.close(fd)
-        _HEADER.pack_into(self.mm, 0, MAGIC, VERSION, SLOTS, SLOT_SIZE)
-        _U64.pack_into(self.mm, _SERVER_PID, os.getpid())
+            try:
+                os.unlink(part)
+            except FileNotFoundError:
+                pass
         self._open_doorbells(own=0)
 
     def _read_pid(self, offset: int) -> int | None:
