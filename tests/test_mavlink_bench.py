@@ -259,3 +259,15 @@ def test_bench_only_mavlink_measures_just_that(tmp_path, capsys):
 def test_bench_refuses_an_unknown_section(capsys):
     assert cli_main(["bench", "--only", "nonsense", "--json", "/tmp/never-written.json"]) == 2
     assert "nonsense" in capsys.readouterr().err
+
+
+def test_a_stopped_lockstep_run_is_told_what_its_vehicle_counted(tmp_path):
+    """When fly stops on the vehicle (VehicleStopped), the bench adds the vehicle's own counters, which
+    it writes on the SIGTERM that ends it: the run's steps, rejections and failsafes."""
+    stats = tmp_path / "vehicle.json"
+    with bm.vehicle_process("lockstep", stats_path=stats, transport="shm") as url:
+        ch = open_channel(url, "test", *P.CONTROLLER_ID)
+        ch.close()
+    text = bm._vehicle_counted(stats)
+    assert text.startswith("The vehicle counted 0 steps, 0 commands") and "failsafes none" in text
+    assert bm._vehicle_counted(tmp_path / "absent.json") == "The vehicle wrote no statistics."

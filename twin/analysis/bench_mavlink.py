@@ -45,6 +45,7 @@ from twin.core.errors import UserError
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink import step_codec
 from twin.io.mavlink.fly import fly_scenario
+from twin.io.mavlink.remote_plant import VehicleStopped
 from twin.sim import scenarios
 from twin.sim.experiment import run_scenario
 
@@ -354,6 +355,16 @@ def floor_verdict(floor_us: float, breakdown: dict, realtime_factor: float, rate
     return out
 
 
+def _vehicle_counted(stats_path: Path) -> str:
+    """What a stopped run's vehicle counted (its ``--stats-json``), for the error that ends the run."""
+    try:
+        doc = json.loads(stats_path.read_text())
+    except (OSError, ValueError):
+        return "The vehicle wrote no statistics."
+    return (f"The vehicle counted {doc['steps']} steps, {doc['commands']} commands, {doc['duplicates']} "
+            f"duplicates, rejected {doc['rejected'] or 'none'}, failsafes {doc['failsafes'] or 'none'}.")
+
+
 def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", controller: str = "learning",
                              rate_hz: float = 1000.0, floor_round_trips: int = 5000, transport: str = "shm") -> dict:
     """``fly`` of ``scenario`` against a lockstep MuJoCo twin, with the floor measured around it.
@@ -378,11 +389,14 @@ def lockstep_realtime_factor(seconds: float = 10.0, *, scenario: str = "case1", 
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         stats_path = Path(tmp) / "vehicle.json"
-        with vehicle_process("lockstep", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
-                             extra=["--trace-phases"], transport=transport) as url:
-            t0, cpu0 = time.perf_counter(), time.process_time()
-            fly = fly_scenario(sc, controller, url, duration=seconds, trace_phases=True)
-            fly_wall, fly_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        try:
+            with vehicle_process("lockstep", params=sc.params, rate_hz=rate_hz, stats_path=stats_path,
+                                 extra=["--trace-phases"], transport=transport) as url:
+                t0, cpu0 = time.perf_counter(), time.process_time()
+                fly = fly_scenario(sc, controller, url, duration=seconds, trace_phases=True)
+                fly_wall, fly_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        except VehicleStopped as exc:
+            raise VehicleStopped(f"{exc} {_vehicle_counted(stats_path)}") from None
         vehicle_doc = json.loads(stats_path.read_text())
         vehicle_rows = vehicle_doc["phases"]["rows"]
     floor_after = udp_floor(floor_round_trips)
