@@ -12,8 +12,9 @@ there is nothing to do) is woken by a one-byte *doorbell*, a FIFO next to the se
 producer rings only when the consumer said it is asleep.
 
 Roles: the vehicle *serves* ``shm:NAME`` (``aero-twin vehicle --listen shm:NAME``): it creates the
-segment and the doorbells, removes them when it stops, and refuses a name another live process
-serves. One controller at a time *attaches* (``aero-twin fly --connect shm:NAME``); a second one is
+segment and the doorbells (the segment made whole under a name of its own, then linked into place,
+so a controller that sees its name finds it complete), removes them when it stops, and refuses a
+name another live process serves. One controller at a time *attaches* (``aero-twin fly --connect shm:NAME``); a second one is
 refused while the first lives. A ground station watching the vehicle is on a link of its own (UDP,
 TCP, serial) and sees the standard messages it always did.
 
