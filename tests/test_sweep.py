@@ -51,7 +51,7 @@ def test_draws_are_reproducible_bounded_and_independent_of_chunking():
         rel = a[:, j] / getattr(p, v.name) - 1.0
         assert np.all(np.abs(rel) <= v.fraction) and np.abs(rel).max() > 0.9 * v.fraction
     assert abs(np.corrcoef(a[:, 0], a[:, 1])[0, 1]) < 0.15  # drawn independently
-    sets = draw_sets(p, VARY, a[:3], "mujoco")
+    sets = draw_sets(p, VARY, a[:3])
     assert sets[1].Jp == a[1, 0] and sets[1].Kpp == a[1, 1] and sets[1].Jy == p.Jy and sets[1].name == "paper-draw1"
 
 
@@ -66,7 +66,7 @@ def test_an_invalid_draw_is_named():
     p = params.load("paper")  # Jy must exceed Jp/2 for the MuJoCo beam: the second draw has Jp = 2.5 Jy
     values = np.array([[p.Jp * 1.0], [p.Jy * 2.5]])
     with pytest.raises(UserError, match="draw 1 .*Jp=.* is not a valid parameter set"):
-        draw_sets(p, [Variation("Jp", 0.99)], values, "mujoco")
+        draw_sets(p, [Variation("Jp", 0.99)], values)
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def test_each_row_is_the_single_run_of_that_draw(small_sweep):
     """Rows 0 and 5 against run_loop of their parameter sets (the twin on quanser, the belief paper)."""
     sc, res, files, out = small_sweep
     nominal, belief = params.load("quanser"), params.load("paper")
-    sets = draw_sets(nominal, VARY, res.values, "analytic")
+    sets = draw_sets(nominal, VARY, res.values)
     for i in (0, 5):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -260,7 +260,7 @@ def test_clipping_keeps_drawn_values_physical(tmp_path):
     assert x[:, 0].min() == POSITIVE_FLOOR * value[0] and x[:, 1].min() == 0.0
     assert np.mean(x[:, 1] == 0.0) == pytest.approx(0.25, abs=0.03)     # P(N(1, 1.5) < 0) = 0.25
     assert x[:, 2].min() < value[2]                                       # Kpp: signed, not clipped
-    draw_sets(nominal, list(prior.normals), x[:200], "analytic")          # every draw a valid set
+    draw_sets(nominal, list(prior.normals), x[:200])          # every draw a valid set
 
 
 def test_the_shipped_set_gives_a_diagonal_from_its_intervals():

@@ -49,8 +49,8 @@ import numpy as np
 
 from twin.analysis.sweep_draws import (AXES, SCENARIO_TABLES, SCENARIO_UNIT, CalibrationPrior, Normal,  # noqa: F401
                                        Variation, draw_scenarios, draw_sets, draw_values, expand_variations,
-                                       is_scenario_field, nominal_value, parse_vary, scenario_numbers, unit_of,
-                                       varied_tables)
+                                       is_scenario_field, load_calibration, nominal_value, parse_vary, scenario_numbers,
+                                       unit_of, varied_tables, varies)
 from twin.analysis.sweep_executors import (Job, Layout, execute, layout, run_job, run_metrics)  # noqa: F401
 from twin.analysis.sweep_stats import FAILURE_REASON, SweepStats, json_float, worst_draws  # noqa: F401
 from twin.core import params as paramsets
@@ -153,7 +153,7 @@ class SweepPlan:
         draws = self.layout.chunk(k)
         values = self.values(draws)
         cols = self.columns
-        sets = draw_sets(self.nominal, cols, values, self.plant, indices=draws)
+        sets = draw_sets(self.nominal, cols, values, indices=draws)
         drawn = draw_scenarios(self.scenario, cols, values, indices=draws)
         check_controllers(self.scenario, self.controller, self.belief, drawn, cols, values, indices=draws)
         lead = k == 0
@@ -239,7 +239,6 @@ def plan_sweep(sc: Scenario, controller: str, variations: list[Variation], n: in
     UserError
         For a bad choice or value, named.
     """
-    from twin.analysis.sweep_draws import load_calibration
     if sc.excitation is not None:
         raise UserError(f"scenario '{sc.name}' is an open-loop excitation; a sweep needs a closed-loop scenario.")
     if not variations and calibration is None:
@@ -511,7 +510,7 @@ def summarize_sweep(plan: SweepPlan, stats: SweepStats, nominal_metrics: dict, w
         "scenario": sc.name, "controller": controller_label(sc, plan.controller), "plant": plan.plant,
         "params": plan.nominal.name, "controller_params": plan.belief.name, "duration_s": plan.duration,
         "n": plan.n, "seed": plan.seed,
-        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "varies": v.varies,
+        "vary": {v.name: {"distribution": "uniform", "fraction": v.fraction, "varies": varies(v),
                           "nominal": nominal_value(v, plan.nominal, sc), "unit": unit_of(v),
                           "min_drawn": float(stats.drawn_min[j]), "max_drawn": float(stats.drawn_max[j])}
                  for j, v in enumerate(plan.variations)},

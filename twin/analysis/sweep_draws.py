@@ -5,17 +5,17 @@ independently of the others (:class:`Variation`); ``--from-calibration FILE`` dr
 calibration fitted from a multivariate Gaussian with the fit's covariance, clipped to physical values
 (:class:`CalibrationPrior`). Both together: the columns of ``--vary`` first, then the calibration's.
 
-Draws are reproducible per index: draw ``i`` is made from the generator of its block of
-:data:`BLOCK` draws, ``numpy.random.default_rng([seed, stream, i // BLOCK])`` (one stream for the
-uniform columns, another for the Gaussian ones), column after column within the block. A chunk of
-draws ``[a, b)`` is then the same whatever the chunks around it, the executor, the number of workers,
-and whether the sweep ran at once or was resumed (:func:`draw_values` with ``start``).
+The parameter-set part (the syntax, the uniform draws, validated sets) is :mod:`twin.core.variation`,
+which the Gym environments share. Draws are reproducible per index: draw ``i`` is made from the
+generator of its block of :data:`BLOCK` draws, ``numpy.random.default_rng([seed, stream, i // BLOCK])``
+(one stream for the uniform columns, another for the Gaussian ones), column after column within the
+block. A chunk of draws ``[a, b)`` is then the same whatever the chunks around it, the executor, the
+number of workers, and whether the sweep ran at once or was resumed (:func:`draw_values` with ``start``).
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import re
 import tomllib
@@ -26,22 +26,19 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from twin.core import params as paramsets
+from controllers.registry import CONTROLLERS, NAMES as CONTROLLER_NAMES
+from twin.core import params as paramsets, variation
 from twin.core.errors import UserError
 from twin.core.params import FLAT_UNITS as UNITS, ParamSet
-from twin.sim.scenarios import Scenario
+from twin.core.variation import BLOCK, NORMAL_STREAM, UNIFORM_STREAM, Variation, blocks  # noqa: F401
+from twin.sim.scenarios import Scenario, from_dict, to_dict
 
-_VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*(?:\[\d+\])?)\s*=\s*([^%\s]+)\s*%\s*$")
 #: Scenario tables whose numbers ``--vary`` draws (besides the registered controllers' tables, by name).
 SCENARIO_TABLES = ("reference", "initial_state", "disturbance")
 #: The per-axis sub-tables a field named without one (``learning.alpha_1``) stands for, both.
 AXES = ("pitch", "yaw")
 #: The ``unit`` a summary gives a varied scenario or controller field: the scenario file's own.
 SCENARIO_UNIT = "as in the scenario file"
-#: Draws per block of the generators: draw ``i`` comes from block ``i // BLOCK``.
-BLOCK = 1024
-#: The generators' streams: the uniform columns of ``--vary``, the Gaussian ones of a calibration.
-UNIFORM_STREAM, NORMAL_STREAM = 0, 1
 #: 1.96: the half-width of a 95 % interval in standard deviations.
 Z95 = 1.959963984540054
 #: Numbers a parameter set must have positive (twin.core.params.validate): a draw below is clipped to
@@ -61,8 +58,7 @@ _INTERVAL = re.compile(r"95 % interval \[([^,\]]+),\s*([^\]]+)\]")
 
 def varied_tables() -> tuple[str, ...]:
     """The scenario's tables ``--vary TABLE.FIELD`` reaches: the controllers' and :data:`SCENARIO_TABLES`."""
-    from controllers.registry import NAMES
-    return (*NAMES, *SCENARIO_TABLES)
+    return (*CONTROLLER_NAMES, *SCENARIO_TABLES)
 
 
 def is_scenario_field(name: str) -> bool:
@@ -70,46 +66,25 @@ def is_scenario_field(name: str) -> bool:
     return name.split(".", 1)[0].split("[", 1)[0] in varied_tables() and name not in UNITS
 
 
-@dataclass(frozen=True)
-class Variation:
-    """One varied number: ``name`` drawn uniformly within ``±fraction`` of its nominal value.
-
-    Attributes
-    ----------
-    name : str
-        A field of :class:`twin.core.params.ParamSet` (``Jp``; ``main.R`` on a rotor-fidelity set), or a
-        number of the scenario as its file spells it (:func:`is_scenario_field`): ``pid.omega[0]``,
-        ``learning.pitch.alpha_1``, ``reference.yaw.amplitude_deg``; before :func:`expand_variations`
-        also a pair or both axes at once (``pid.omega``, ``learning.alpha_1``).
-    fraction : float
-        Relative half-width, in (0, 1): ``0.2`` for ``20%``.
-    """
-
-    name: str
-    fraction: float
-
-    @property
-    def varies(self) -> str:
-        """``parameter set``, ``controller`` or ``scenario``: what the number belongs to."""
-        if not is_scenario_field(self.name):
-            return "parameter set"
-        return "scenario" if self.name.split(".", 1)[0] in SCENARIO_TABLES else "controller"
+def varies(v: Variation) -> str:
+    """``parameter set``, ``controller`` or ``scenario``: what the number ``v`` draws belongs to."""
+    if not is_scenario_field(v.name):
+        return "parameter set"
+    return "scenario" if v.name.split(".", 1)[0] in SCENARIO_TABLES else "controller"
 
 
 def _known() -> str:
     """What ``--vary`` takes, in words (for a refusal)."""
-    from controllers.registry import NAMES
-    return (f"a parameter of the set ({', '.join(k for k in UNITS if '.' not in k)}, and for a rotor-fidelity set "
-            f"main.R ... tail.kd_rev), a controller's field as CONTROLLER.FIELD ({', '.join(NAMES)}: e.g. "
-            f"pid.omega, pid.omega[0], learning.alpha_1, learning.pitch.alpha_1) or a scenario field as "
+    return (f"{variation.known_parameters()}, a controller's field as CONTROLLER.FIELD ({', '.join(CONTROLLER_NAMES)}: "
+            f"e.g. pid.omega, pid.omega[0], learning.alpha_1, learning.pitch.alpha_1) or a scenario field as "
             f"{', '.join(t + '.FIELD' for t in SCENARIO_TABLES)} (e.g. reference.amplitude_deg)")
 
 
 def parse_vary(text: str) -> Variation:
     """``"Jp=20%"`` -> ``Variation("Jp", 0.2)``; ``"pid.omega=20%"`` -> ``Variation("pid.omega", 0.2)``.
 
-    The name is checked against the parameter set's numbers and the tables a sweep can vary here;
-    a scenario field is resolved against the scenario by :func:`expand_variations`.
+    :func:`twin.core.variation.parse_vary` with the scenario's and the controllers' fields; a scenario
+    field is resolved against the scenario by :func:`expand_variations`.
 
     Raises
     ------
@@ -117,20 +92,7 @@ def parse_vary(text: str) -> Variation:
         For a malformed option, an unknown name (the sentence lists what can be varied) or a
         percentage outside (0, 100).
     """
-    m = _VARY.match(text)
-    if not m:
-        raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20% or --vary pid.omega=20%.")
-    name, pct = m.group(1), m.group(2)
-    if name not in UNITS and not is_scenario_field(name):
-        raise UserError(f"--vary '{text}': '{name}' is not a parameter nor a controller's or the scenario's field "
-                        f"(known: {_known()}).")
-    try:
-        value = float(pct)
-    except ValueError:
-        raise UserError(f"--vary '{text}': '{pct}' is not a number of percent.") from None
-    if not (math.isfinite(value) and 0.0 < value < 100.0):
-        raise UserError(f"--vary '{text}': the percentage must be above 0 and below 100, got {pct}.")
-    return Variation(name, value / 100.0)
+    return variation.parse_vary(text, other=is_scenario_field, known=_known())
 
 
 # -- the scenario's numbers, by the names its file gives them --------------------------------------------
@@ -151,7 +113,6 @@ def _numbers(doc, prefix: str) -> dict:
 
 def scenario_numbers(sc: Scenario, table: str) -> dict:
     """The numbers of the scenario's table ``table`` (one of :func:`varied_tables`), by path, as its file has them."""
-    from twin.sim.scenarios import to_dict
     doc = to_dict(sc).get(table)
     if doc is None:                       # a controller table the file leaves out: its configuration's
         doc = sc.config_for(table).to_dict()
@@ -197,6 +158,20 @@ def expand_variations(variations: list[Variation], sc: Scenario, controller: str
     return out
 
 
+def _scenario_nominal(v: Variation, sc: Scenario | None) -> tuple[float, str] | None:
+    """``(value, where)`` of a scenario or controller field as the scenario's file has it; None for a set's number."""
+    if not is_scenario_field(v.name):
+        return None
+    if sc is None:
+        raise UserError(f"--vary {v.name}: '{v.name}' is a controller's or the scenario's field; only the "
+                        f"parameter set's numbers can be varied here.")
+    numbers = scenario_numbers(sc, v.name.split(".", 1)[0])
+    if v.name not in numbers:
+        raise UserError(f"--vary {v.name}: scenario '{sc.name}' has no number {v.name} (its numbers there: "
+                        f"{', '.join(numbers) or 'none'}).")
+    return numbers[v.name], f"scenario '{sc.name}'"
+
+
 def nominal_value(v: Variation, nominal: ParamSet, sc: Scenario | None = None) -> float:
     """The nominal value of ``v``'s number: the parameter set's (SI), or the scenario's as its file has it.
 
@@ -205,19 +180,8 @@ def nominal_value(v: Variation, nominal: ParamSet, sc: Scenario | None = None) -
     UserError
         For a number the set (or the scenario) does not have.
     """
-    if not is_scenario_field(v.name):
-        if v.name not in nominal.flat_values():
-            raise UserError(f"--vary {v.name}: the '{nominal.name}' set has no such number (it is of "
-                            f"{nominal.fidelity} fidelity).")
-        return nominal.flat_values()[v.name]
-    if sc is None:
-        raise UserError(f"--vary {v.name}: '{v.name}' is a controller's or the scenario's field; only the "
-                        f"parameter set's numbers can be varied here.")
-    numbers = scenario_numbers(sc, v.name.split(".", 1)[0])
-    if v.name not in numbers:
-        raise UserError(f"--vary {v.name}: scenario '{sc.name}' has no number {v.name} (its numbers there: "
-                        f"{', '.join(numbers) or 'none'}).")
-    return numbers[v.name]
+    resolved = _scenario_nominal(v, sc)
+    return variation.set_nominal(v, nominal) if resolved is None else resolved[0]
 
 
 def unit_of(v: Variation) -> str:
@@ -231,10 +195,10 @@ def draw_values(nominal: ParamSet, variations: list, n: int, seed: int, scenario
     SI units for the parameter set's numbers, the scenario file's units for its fields
     (``reference.pitch.amplitude_deg`` in degrees).
 
-    Column ``j`` of ``variations`` is ``nominal_j * (1 + f_j * u)`` with ``u`` uniform on [-1, 1];
-    ``nominal_j`` is :func:`nominal_value` (scenario fields need ``scenario``, their variations
-    expanded by :func:`expand_variations`). The columns of ``prior`` follow (:meth:`CalibrationPrior.draw`).
-    Each draw's numbers depend on ``seed`` and its index only (the module's docstring).
+    The columns of ``variations``: :func:`twin.core.variation.draw_values`, scenario fields taken from
+    ``scenario`` (their variations expanded by :func:`expand_variations`); the columns of ``prior``
+    follow (:meth:`CalibrationPrior.draw`), from the Gaussian stream. Each draw's numbers depend on
+    ``seed`` and its index only (the module's docstring).
 
     Raises
     ------
@@ -242,68 +206,19 @@ def draw_values(nominal: ParamSet, variations: list, n: int, seed: int, scenario
         For a number whose nominal value is 0 (a percentage of it varies nothing), a repeat, or one
         the set or the scenario does not have.
     """
-    names = [v.name for v in variations] + (list(prior.names) if prior is not None else [])
-    nominals = []
-    for v in variations:
-        if names.count(v.name) > 1:
-            also = " (and --from-calibration draws it)" if prior is not None and v.name in prior.names else ""
-            raise UserError(f"--vary names '{v.name}' more than once{also}.")
-        x = nominal_value(v, nominal, scenario)
-        if x == 0.0:
-            where = f"scenario '{scenario.name}'" if is_scenario_field(v.name) else f"the '{nominal.name}' set"
-            raise UserError(f"--vary {v.name}: its nominal value in {where} is 0, "
-                            f"so a percentage of it varies nothing.")
-        nominals.append(x)
-    u = _blocks(seed, UNIFORM_STREAM, start, n, len(variations), lambda rng, shape: rng.uniform(-1.0, 1.0, shape))
-    out = np.asarray(nominals) * (1.0 + np.asarray([v.fraction for v in variations]) * u)
+    out = variation.draw_values(nominal, variations, n, seed, start,
+                                nominal_of=lambda v: _scenario_nominal(v, scenario),
+                                also=tuple(prior.names) if prior is not None else (), also_by="--from-calibration")
     if prior is None:
         return out
-    z = _blocks(seed, NORMAL_STREAM, start, n, len(prior.names), lambda rng, shape: rng.standard_normal(shape))
+    z = blocks(seed, NORMAL_STREAM, start, n, len(prior.names), lambda rng, shape: rng.standard_normal(shape))
     return np.hstack([out, prior.draw(z)[0]])
 
 
-def _blocks(seed: int, stream: int, start: int, n: int, width: int, gen) -> np.ndarray:
-    """Rows ``start`` ... ``start + n - 1`` of the ``(., width)`` numbers ``gen(rng, (width, BLOCK))`` makes per block."""
-    out = np.empty((n, width))
-    if n == 0 or width == 0:
-        return out
-    for b in range(start // BLOCK, (start + n - 1) // BLOCK + 1):
-        block = gen(np.random.default_rng([int(seed), stream, b]), (width, BLOCK)).T     # column after column
-        lo, hi = max(start, b * BLOCK), min(start + n, (b + 1) * BLOCK)
-        out[lo - start:hi - start] = block[lo - b * BLOCK:hi - b * BLOCK]
-    return out
-
-
-def draw_sets(nominal: ParamSet, variations: list, values: np.ndarray, plant: str,
-              indices=None) -> list[ParamSet]:
-    """One validated :class:`ParamSet` per row of ``values`` (named ``<nominal>-draw<i>``; the nominal set
-    itself where no parameter of the set is varied). Scenario and controller fields are left to
-    :func:`draw_scenarios`. ``variations``: the columns of ``values`` (:class:`Variation` or
-    :class:`Normal`); ``indices``: the draws' numbers (default ``0 ... len(values) - 1``).
-
-    Raises
-    ------
-    UserError
-        If a draw is not a valid set (for the MuJoCo plant also: no rigid beam has its inertias).
-    """
-    from twin.plants.mujoco_plant import side_inertia
-
-    sets = []
-    own = [j for j, v in enumerate(variations) if not is_scenario_field(v.name)]
-    for i, row in zip(range(len(values)) if indices is None else indices, values):
-        if not own:
-            sets.append(nominal)
-            continue
-        changes = {variations[j].name: float(row[j]) for j in own}
-        try:
-            p = nominal.replace_flat(changes)
-            if plant == "mujoco":
-                side_inertia(p)
-        except UserError as exc:
-            raise UserError(f"draw {i} ({', '.join(f'{k}={x:.6g}' for k, x in changes.items())}) is not a valid "
-                            f"parameter set: {exc}") from None
-        sets.append(dataclasses.replace(p, name=f"{nominal.name}-draw{i}"))
-    return sets
+def draw_sets(nominal: ParamSet, variations: list, values: np.ndarray, indices=None) -> list[ParamSet]:
+    """One validated :class:`ParamSet` per row of ``values``: :func:`twin.core.variation.draw_sets`, the
+    scenario and controller fields left to :func:`draw_scenarios`."""
+    return variation.draw_sets(nominal, variations, values, indices, skip=is_scenario_field)
 
 
 def draw_scenarios(sc: Scenario, variations: list, values: np.ndarray, indices=None) -> list[Scenario] | None:
@@ -319,8 +234,6 @@ def draw_scenarios(sc: Scenario, variations: list, values: np.ndarray, indices=N
     UserError
         If a draw is not a valid scenario (naming the draw, its values and the field).
     """
-    from controllers.registry import CONTROLLERS
-    from twin.sim.scenarios import from_dict, to_dict
 
     own = [j for j, v in enumerate(variations) if is_scenario_field(v.name)]
     if not own:

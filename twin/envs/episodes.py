@@ -13,19 +13,19 @@ from twin.envs.options import EnvConfig
 from twin.envs.references import draw_reference
 from twin.core.params import ParamSet
 from twin.core.reference import Reference
+from twin.core.variation import draw_sets, draw_values
 
 
 def draw_episode(cfg: EnvConfig, rng: np.random.Generator) -> tuple[ParamSet, Reference]:
     """The true parameters and the reference of one episode.
 
     Parameters vary with ``cfg.vary`` exactly as ``aero-twin sweep --vary`` varies them
-    (:func:`twin.analysis.sweep.draw_values`, :func:`twin.analysis.sweep.draw_sets`), from a seed drawn from ``rng``.
+    (:func:`twin.core.variation.draw_values`, :func:`twin.core.variation.draw_sets`), from a seed drawn from ``rng``.
     """
     p = cfg.params
     if cfg.vary:
-        from twin.analysis.sweep import draw_sets, draw_values
         values = draw_values(cfg.params, list(cfg.vary), 1, int(rng.integers(2**63 - 1)))
-        p = draw_sets(cfg.params, list(cfg.vary), values, cfg.plant)[0]
+        p = draw_sets(cfg.params, list(cfg.vary), values)[0]
     if cfg.reference_kind == "scenario":
         ref = cfg.fixed_reference
     else:

@@ -25,6 +25,7 @@ from twin.plants.sensors import Realism
 from twin.envs.references import DRAWN
 from twin.envs.reward import DEFAULT_WEIGHTS, RewardWeights
 from twin.core.units import rad
+from twin.core.variation import draw_sets, draw_values, parse_vary
 from controllers.observation import INTEGRAL_LIMIT
 
 ENV_ID = "AeroTwin-v0"
@@ -54,7 +55,7 @@ class EnvConfig:
     initial_state : ndarray, shape (4,)
     control_rate_hz : float
     episode_steps : int
-    vary : tuple of twin.analysis.sweep.Variation
+    vary : tuple of twin.core.variation.Variation
     reference_range : (float, float)
         rad, for ``steps`` and ``random``.
     omega_range : (float, float)
@@ -208,7 +209,6 @@ def _added(value, base: tuple) -> tuple:
 
 
 def _vary(value, nominal: ParamSet, plant: str) -> tuple:
-    from twin.analysis.sweep import draw_sets, draw_values, parse_vary
     if value is None or value == "" or value == ():
         return ()
     items = value.split(",") if isinstance(value, str) else value
@@ -220,7 +220,7 @@ def _vary(value, nominal: ParamSet, plant: str) -> tuple:
         # both ends of every range must be valid sets (a draw falls anywhere in between)
         nom = nominal.values()
         ends = np.array([[nom[v.name] * (1 + v.fraction * u) for v in variations] for u in (-1.0, 1.0)])
-        draw_sets(nominal, list(variations), ends, plant)
+        draw_sets(nominal, list(variations), ends)
     except UserError as exc:
         raise _bad("vary", str(exc)) from None
     return variations

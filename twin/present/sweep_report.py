@@ -194,7 +194,7 @@ def write_report(plan: SweepPlan, stats: SweepStats, summary: dict, nominal: dic
     files["error_vs_parameters"] = parameter_figure(plan.columns, values, metrics, out / "error_vs_parameters.png",
                                                     title + note)
     worst = [int(i) for i in stats.top_idx]
-    sets = draw_sets(plan.nominal, plan.columns, stats.top_values, plan.plant, indices=worst)
+    sets = draw_sets(plan.nominal, plan.columns, stats.top_values, indices=worst)
     scens = draw_scenarios(sc, plan.columns, stats.top_values, indices=worst) or [sc] * len(worst)
     files["worst_draws"] = worst_figure(scens, plan.controller, plan.plant, plan.belief, sets, worst, plan.duration,
                                         out / "worst_draws.png", title)
