@@ -377,10 +377,18 @@ def test_no_gl_backend_is_one_sentence_naming_the_packages(tmp_path):
 
 @pytest.mark.parametrize("value", ["glfw", "invalid"])
 def test_unusable_mujoco_gl_from_the_cli_is_one_sentence(tmp_path, value):
-    # "invalid" also makes `import mujoco` raise: the render path checks MUJOCO_GL before importing
-    # it, which holds as long as no command module imports mujoco when the CLI starts.
+    # "invalid" also makes `import mujoco` raise: the CLI checks MUJOCO_GL before it imports a command.
     done = run_cli("snapshot", "-o", tmp_path / "x.png", env={"MUJOCO_GL": value})
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.strip().splitlines() == [
         f"aero-twin: error: MUJOCO_GL='{value}' is not an offscreen backend; aero-twin renders with "
         "MUJOCO_GL=egl or MUJOCO_GL=osmesa, or chooses itself when MUJOCO_GL is unset."]
+
+
+def test_a_mujoco_gl_mujoco_cannot_import_with_is_refused_by_every_command_and_glfw_runs_without_rendering(tmp_path):
+    done = run_cli("run", "--duration", "0.05", "--no-log", "--quiet", "--out", tmp_path / "r",
+                   env={"MUJOCO_GL": "invalid"})
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "MUJOCO_GL='invalid'" in done.stderr
+    assert not (tmp_path / "r").exists()
+    ok = run_cli("run", "--duration", "0.05", "--no-log", "--quiet", "--out", tmp_path / "g", env={"MUJOCO_GL": "glfw"})
+    assert ok.returncode == 0, ok.stderr

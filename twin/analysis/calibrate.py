@@ -54,14 +54,16 @@ from pathlib import Path
 import numpy as np
 
 from controllers.registry import make_controller
+from twin.analysis.calibration_inputs import ClosedLoopLog, SteadyTable
+from twin.analysis.closed_loop_replay import sample_period
+from twin.analysis.stand_models import Free, adapter_for
+from twin.analysis.step_response import STEADY_WINDOW_S
+from twin.analysis.sweep_draws import uncertainty_comment
+from twin.core import params as paramsets
 from twin.core.errors import UserError
 from twin.core.measurement import Measurement
-from twin.io.reallogs.reallog import MEASURED, RealLog
-from twin.core import params as paramsets
 from twin.core.params import ParamSet
-from twin.analysis.sweep_draws import uncertainty_comment
-from twin.analysis.calibration_inputs import ClosedLoopLog, SteadyTable
-from twin.analysis.stand_models import Free, adapter_for
+from twin.io.reallogs.reallog import MEASURED, RealLog
 from twin.plants.sensors import Realism, SensorModel
 
 #: Residual scale per column: an error this large costs 1 (rad, rad/s).
@@ -130,7 +132,6 @@ class Simulator:
             k = np.searchsorted(log.t - log.t[0], grid + 1e-9, side="right") - 1
             self.volts[:, e] = np.clip(log.volts[np.clip(k, 0, len(log.t) - 1)], -base.v_max, base.v_max)
             if self.controllers[e] is not None:
-                from twin.analysis.closed_loop_replay import sample_period
                 period = sample_period(log)
                 if abs(period - step_s) > 1e-9 * step_s:
                     raise UserError(f"{log.source}: a closed-loop log sampled every {period * 1e3:g} ms is fitted at "
@@ -323,7 +324,6 @@ def residuals_of(sim: Simulator, preds: list[dict]) -> np.ndarray:
 def steady_window(log: RealLog) -> np.ndarray:
     """The samples of a closed-loop run's steady state: its last
     :data:`twin.analysis.step_response.STEADY_WINDOW_S` (where the step-response figures take their means)."""
-    from twin.analysis.step_response import STEADY_WINDOW_S
     return log.t >= log.t[-1] - STEADY_WINDOW_S
 
 

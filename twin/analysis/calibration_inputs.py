@@ -13,7 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from controllers.registry import entry
+from twin.analysis.closed_loop_replay import check_reference
 from twin.core.errors import UserError
+from twin.io.reallogs import shipped
+from twin.io.reallogs.load import load_log
 from twin.io.reallogs.reallog import RealLog
 
 
@@ -85,8 +88,6 @@ def load_input(spec: str, controller: str | None = None):
     UserError
         An unknown controller, or a controller named for a log without reference columns.
     """
-    from twin.io.reallogs import shipped
-    from twin.io.reallogs.load import load_log
     spec, named = split_controller(spec)
     if named is not None or controller is not None:
         name = entry(named or controller).name
@@ -96,7 +97,6 @@ def load_input(spec: str, controller: str | None = None):
                 return log            # --controller applies to the closed-loop logs only
             raise UserError(f"{spec}@{name}: {log.source} has no reference columns (ref_pitch_rad, ref_yaw_rad), so "
                             f"it cannot be simulated in closed loop; give it without @{name} for an open-loop fit.")
-        from twin.analysis.closed_loop_replay import check_reference
         check_reference(log)
         return ClosedLoopLog(log, name)
     if spec == shipped.PREFIX + "steady_state":

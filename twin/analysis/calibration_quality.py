@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.io.reallogs.reallog import RealLog
-from twin.core.params import ParamSet
 from twin.analysis.calibrate import Calibration, Simulator
+from twin.analysis.closed_loop_replay import closed_loop_replay
+from twin.analysis.replay import replay
 from twin.analysis.stand_models import adapter_for
-
+from twin.core import params as paramsets
+from twin.core.params import ParamSet
+from twin.io.reallogs.reallog import RealLog
 
 #: The stand twin's accuracy targets (report figures, not tests). Open loop, on held-out experiments:
 #: RMS over at least MIN_TARGET_S seconds, rad; rotor speeds within this fraction of the measured
@@ -58,8 +60,6 @@ class Evaluation:
 def replay_as_fitted(cal: Calibration, log: RealLog, params: ParamSet, plant: str):
     """``log`` replayed as the calibration simulated it: in closed loop with its controller
     (:func:`twin.analysis.closed_loop_replay.closed_loop_replay`) if it has one, else open loop."""
-    from twin.analysis.closed_loop_replay import closed_loop_replay
-    from twin.analysis.replay import replay
     name = cal.controllers.get(log.name)
     if name is None:
         return replay(log, params, plant)
@@ -70,7 +70,6 @@ def evaluate(cal: Calibration, plants=("analytic", "mujoco"), compare=("quanser"
     """Replay every fit and held-out experiment on ``plants`` with the calibrated set, and on the
     analytic plant with each set of ``compare`` (the starting point for comparison); closed-loop logs
     in closed loop with their controllers."""
-    from twin.core import params as paramsets
     say = progress or (lambda text: None)
     replays, roles = {}, {}
     others = [paramsets.load(n) for n in compare]

@@ -22,7 +22,7 @@ import numpy as np
 
 from controllers.registry import entry, make_controller
 from twin.analysis import step_response
-from twin.analysis.replay import RotorSpeedTap, UNITS, initial_rotor_speeds
+from twin.analysis.replay import UNITS, RotorSpeedTap, initial_rotor_speeds
 from twin.core.equations import PITCH_STOP
 from twin.core.errors import UserError
 from twin.core.params import ParamSet

@@ -28,12 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from twin.analysis import step_response
 from twin.analysis.calibrate import FIT_SENSORS, SCALES, Z95, observed
 from twin.analysis.closed_loop_replay import COMPARED, VOLTS, closed_loop_replay
 from twin.core.disturbance_file import ADDED_KINDS, AXES, AddedFriction, Payload
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
-from twin.analysis import step_response
 
 #: The compared columns: the twin's estimates and its voltage commands, against the log's.
 COLUMNS = tuple(COMPARED) + tuple(VOLTS)

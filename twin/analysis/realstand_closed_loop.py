@@ -22,8 +22,8 @@ from twin.core import params as paramsets
 from twin.core.rotor_equations import Effects
 from twin.io.reallogs import shipped
 from twin.io.reallogs.load import load_log
-from twin.plants.sensors import Realism
 from twin.plants.analytic import AnalyticPlant
+from twin.plants.sensors import Realism
 
 #: (label, parameter set, plant) of the models compared; "stand" stands for the calibrated set asked for.
 MODELS = (("stand twin, MuJoCo", "stand", "mujoco"),

@@ -18,14 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.core.errors import UserError
-from twin.sim.excitation import LoggedVoltages, OpenLoopController
-from twin.io.reallogs.reallog import MEASURED, STATE_COLUMNS, RealLog
-from twin.sim.loop import run_loop
-from twin.core.params import ParamSet
-from twin.plants.plant_registry import make_plant
-from twin.core.reference import AxisSignal, Reference
 from twin.core import rotor_equations
+from twin.core.errors import UserError
+from twin.core.params import ParamSet
+from twin.core.reference import AxisSignal, Reference
+from twin.io.reallogs.reallog import MEASURED, STATE_COLUMNS, RealLog
+from twin.plants.plant_registry import make_plant
+from twin.sim.excitation import LoggedVoltages, OpenLoopController
+from twin.sim.loop import run_loop
 
 #: The twin's control period, s (the loop's; the plants integrate at it).
 CONTROL_PERIOD_S = 1e-3

@@ -32,9 +32,9 @@ from twin.core.errors import UserError
 from twin.core.summary import is_vehicle_log, summarize, summarize_vehicle
 from twin.io.log.reader import read_log
 from twin.io.reallogs.csvlog import APPLIED, COMMANDED
-from twin.io.reallogs.reallog import REFERENCE_COLUMNS, VIRTUAL_COLUMNS
 from twin.io.reallogs.load import load_log
 from twin.io.reallogs.mcaplog import MEASURED_CHANNELS, read_mcap
+from twin.io.reallogs.reallog import REFERENCE_COLUMNS, VIRTUAL_COLUMNS
 from twin.io.reallogs.shipped import PREFIX
 
 

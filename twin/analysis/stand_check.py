@@ -17,9 +17,9 @@ import numpy as np
 
 from twin.core import params as paramsets
 from twin.plants import mujoco_plant as mp
-from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, midstep_speed
 from twin.plants.analytic import AnalyticPlant
 from twin.plants.mujoco_plant import MujocoPlant
+from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, midstep_speed
 
 #: The state's columns in the figures below.
 COLUMNS = ("theta", "psi", "theta_dot", "psi_dot", "omega_main", "omega_tail")

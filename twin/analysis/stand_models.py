@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis.replay import initial_rotor_speeds
 from twin.core import equations as analytic
+from twin.core import rotor_equations
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
-from twin.core import rotor_equations
-from twin.analysis.replay import initial_rotor_speeds
 
 
 @dataclass(frozen=True)

@@ -47,16 +47,36 @@ from typing import Callable
 
 import numpy as np
 
-from twin.analysis.sweep_draws import (AXES, SCENARIO_TABLES, SCENARIO_UNIT, CalibrationPrior, Normal,  # noqa: F401
-                                       Variation, draw_scenarios, draw_sets, draw_values, expand_variations,
-                                       is_scenario_field, load_calibration, nominal_value, parse_vary, scenario_numbers,
-                                       unit_of, varied_tables, varies)
-from twin.analysis.sweep_executors import (Job, Layout, execute, layout, run_job, run_metrics)  # noqa: F401
+from controllers.registry import entry, make_controller
+from twin.analysis.sweep_draws import (  # noqa: F401
+    AXES,
+    SCENARIO_TABLES,
+    SCENARIO_UNIT,
+    CalibrationPrior,
+    Normal,
+    Variation,
+    draw_scenarios,
+    draw_sets,
+    draw_values,
+    expand_variations,
+    is_scenario_field,
+    load_calibration,
+    nominal_value,
+    parse_vary,
+    scenario_numbers,
+    unit_of,
+    varied_tables,
+    varies,
+)
+from twin.analysis.sweep_executors import Job, Layout, execute, layout, run_job, run_metrics  # noqa: F401
 from twin.analysis.sweep_stats import FAILURE_REASON, SweepStats, json_float, worst_draws  # noqa: F401
 from twin.core import params as paramsets
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
-from twin.sim.scenarios import Scenario
+from twin.plants.batch_plants import batch_refusal
+from twin.sim.experiment import controller_for
+from twin.sim.kernel import KernelUnavailable, load
+from twin.sim.scenarios import Scenario, to_dict
 
 EXECUTORS = ("local", "ray")
 #: How each chunk of draws runs: the batch engine (:mod:`twin.sim.batch_loop`, mujoco.batch), or one compiled
@@ -182,7 +202,6 @@ class SweepPlan:
 
     def identity(self) -> dict:
         """What makes this sweep's rows the rows they are (``sweep.json`` records it; ``--resume`` compares it)."""
-        from twin.sim.scenarios import to_dict
         sc = self.scenario
         return {"scenario": sc.name, "scenario_digest": _digest(to_dict(sc)),
                 "controller": controller_label(sc, self.controller), "plant": self.plant,
@@ -282,10 +301,8 @@ def resolve_engine(engine: str, controller: str | None = None) -> str:
     if engine != "auto":
         return engine
     if controller is not None:
-        from controllers.registry import entry
         if entry(controller).kernel_code is None:
             return "batch"
-    from twin.sim.kernel import KernelUnavailable, load
     try:
         load()
     except KernelUnavailable:
@@ -434,9 +451,6 @@ def single_runs_reason(sc: Scenario, controller: str, belief: ParamSet, variatio
     UserError
         If the controller cannot be built as the scenario configures it (e.g. no policy named).
     """
-    from controllers.registry import make_controller
-    from twin.sim.experiment import controller_for
-    from twin.plants.batch_plants import batch_refusal
     drawn = [v.name for v in variations if is_scenario_field(v.name)]
     if (refusal := batch_refusal([nominal], plant)) is not None:
         return refusal
@@ -466,7 +480,6 @@ def check_controllers(sc: Scenario, controller: str, belief: ParamSet, drawn: li
         For the first draw whose controller refuses its numbers (a PID whose poles the belief cannot
         place, a policy rate that does not divide the loop's), naming the draw and its values.
     """
-    from twin.sim.experiment import controller_for
     own = [j for j, v in enumerate(variations) if v.name.split(".", 1)[0] == controller]
     if drawn is None or not own:
         return

@@ -19,17 +19,20 @@ import copy
 import math
 import re
 import tomllib
-from importlib import resources
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import tomli_w
 
-from controllers.registry import CONTROLLERS, NAMES as CONTROLLER_NAMES
-from twin.core import params as paramsets, variation
+from controllers.registry import CONTROLLERS
+from controllers.registry import NAMES as CONTROLLER_NAMES
+from twin.core import params as paramsets
+from twin.core import variation
 from twin.core.errors import UserError
-from twin.core.params import FLAT_UNITS as UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS
+from twin.core.params import ParamSet
 from twin.core.variation import BLOCK, NORMAL_STREAM, UNIFORM_STREAM, Variation, blocks  # noqa: F401
 from twin.sim.scenarios import Scenario, from_dict, to_dict
 

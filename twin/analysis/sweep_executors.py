@@ -21,8 +21,15 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from controllers.registry import make_controller
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.recording import MemoryRecorder
+from twin.core.summary import summarize
+from twin.plants.mujoco_plant import MujocoWarningError
+from twin.plants.plant_registry import make_plant
+from twin.sim.batch_loop import make_batch_controller, make_batch_plant, run_batch
+from twin.sim.loop import run_loop
 from twin.sim.scenarios import Scenario
 
 #: The first chunk's draws per engine: it runs in the sweep's own process and is timed, for the
@@ -108,7 +115,6 @@ def run_job(job: Job) -> tuple[tuple, dict]:
         return job.indices, _single_runs(job)
     # imported here, not at the top: the batch engine imports mujoco, which must not happen when the
     # CLI starts (a bad MUJOCO_GL would then crash every command, not just a render)
-    from twin.sim.batch_loop import make_batch_controller, make_batch_plant, run_batch
     sc = job.scenario
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -127,11 +133,6 @@ def run_job(job: Job) -> tuple[tuple, dict]:
 
 def _single_runs(job: Job) -> dict:
     """The figures of each draw of ``job``, one compiled single run each, stacked as the batch's."""
-    from controllers.registry import make_controller
-    from twin.sim.loop import run_loop
-    from twin.plants.mujoco_plant import MujocoWarningError
-    from twin.plants.plant_registry import make_plant
-    from twin.core.recording import MemoryRecorder
     per_draw = []
     for p, sc in zip(job.sets, job.scenarios or (job.scenario,) * len(job.sets)):
         with warnings.catch_warnings():
@@ -171,7 +172,6 @@ def run_metrics(recording, control_period: float, failed: bool, internal_keys) -
     internal_keys : sequence of str
         The controller's internals, reported as ``final_<key>`` (the last row's; NaN without rows).
     """
-    from twin.core.summary import summarize
     rows = recording.data.shape[0]
     nan = math.nan
     s = summarize(recording, 0.0) if rows else {}

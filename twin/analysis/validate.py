@@ -40,19 +40,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.core import equations as analytic
-from twin.plants.analytic import AnalyticPlant
-
 from twin.analysis.model_terms import accel_rotor_geometry, instantaneous, yaw_torque_ratio
+from twin.core import equations as analytic
 from twin.core import params as paramsets
-from twin.sim.excitation import Chirp, ExcitedController, OpenLoopController, Steps
-from twin.sim.loop import run_loop
-from twin.plants.plant_registry import PLANT_KINDS, make_plant
 from twin.core.reference import AxisSignal, Reference
-from twin.plants.sensors import AERO_ENCODER_COUNTS, Realism
 from twin.core.units import deg, rad
+from twin.plants.analytic import AnalyticPlant
+from twin.plants.plant_registry import PLANT_KINDS, make_plant
+from twin.plants.sensors import AERO_ENCODER_COUNTS, Realism
 from twin.sim import scenarios
+from twin.sim.excitation import Chirp, ExcitedController, OpenLoopController, Steps
 from twin.sim.experiment import run_scenario
+from twin.sim.loop import run_loop
 
 # -- thresholds, each with its reason ------------------------------------------------------------
 #: Acceptance of the MuJoCo model against Eqs. (1)-(2): agreement at zero pitch, relative.

@@ -9,8 +9,8 @@ import warnings
 
 import numpy as np
 
-from twin.core import params as paramsets
 from twin.bench.single_run import STAND_SET, case1_scenario
+from twin.core import params as paramsets
 from twin.sim.batch_loop import make_batch_controller, make_batch_plant, run_batch
 
 

@@ -8,8 +8,8 @@ import warnings
 
 import numpy as np
 
-from twin.bench.single_run import case1_scenario, loop_time
 from controllers.registry import PAPER_CONTROLLERS, make_controller
+from twin.bench.single_run import case1_scenario, loop_time
 from twin.core.measurement import Measurement
 
 

@@ -29,18 +29,17 @@ import time
 import warnings
 from pathlib import Path
 
-from twin.core import params
-from twin.sim.loop import run_loop
-from twin.plants.plant_registry import make_plant
-from twin.core.reference import AxisSignal, Reference
 from controllers.learning import LearningController
-from twin.io.log import mcap_log
+from twin.core import params
+from twin.core.recording import MemoryRecorder
+from twin.core.reference import AxisSignal, Reference
 from twin.io.live.sdk_mcap import SdkMcapRecorder
+from twin.io.log import McapRecorder, mcap_log
 from twin.plants.mujoco_plant import model_xml
+from twin.plants.plant_registry import make_plant
 from twin.sim import scenarios
 from twin.sim.experiment import run_scenario
-from twin.io.log import McapRecorder
-from twin.core.recording import MemoryRecorder
+from twin.sim.loop import run_loop
 
 
 def _run(plant_kind: str, duration: float, recorders, engine: str = "auto") -> float:

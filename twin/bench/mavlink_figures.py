@@ -42,10 +42,12 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
+from twin.core.measurement import Measurement
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink import step_codec
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
+from twin.io.mavlink.shm_link import wait_served
 from twin.sim import scenarios
 from twin.sim.experiment import run_scenario
 
@@ -87,7 +89,6 @@ def vehicle_process(mode: str, *, backend: str = "twin", params: str = "paper", 
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         if transport == "shm":
-            from twin.io.mavlink.shm_link import wait_served
             if not wait_served(name, 30.0, alive=lambda: proc.poll() is None):
                 raise UserError(f"the benchmark's vehicle process did not create {connect}")
         yield connect
@@ -110,7 +111,6 @@ def per_step_frames() -> tuple[bytes, bytes]:
     """
     import numpy as np
 
-    from twin.core.measurement import Measurement
 
     mav = mavlink.MAVLink(None, *P.CONTROLLER_ID)
     cmd = P.command_prepacked(1001, [3.1, -2.7], 24.0).pack(mav)

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from twin.bench.single_run import case1_scenario, loop_time
 from controllers.learning import LawConstants, LearningState, learning_step
+from twin.bench.single_run import case1_scenario, loop_time
 from twin.core.equations import rk4_step
 from twin.plants.plant_base import disturbance_torque
 

@@ -15,12 +15,12 @@ import mujoco
 import numpy as np
 
 from twin.core import params as paramsets
+from twin.io.log import mcap_log
+from twin.plants.mujoco_plant import dynamics_model
+from twin.plants.plant_registry import make_plant
 from twin.sim import scenarios
 from twin.sim.experiment import controller_for
 from twin.sim.loop import run_loop
-from twin.plants.plant_registry import make_plant
-from twin.plants.mujoco_plant import dynamics_model
-from twin.io.log import mcap_log
 
 
 def machine() -> dict:

@@ -83,14 +83,17 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-
-from twin.core import params as paramsets
-from twin.core.errors import UserError
+from twin.analysis.calibration_quality import closed_loop_targets
+from twin.analysis.closed_loop_replay import closed_loop_replay
+from twin.bench import mavlink_figures as mb
 from twin.bench.batch_engine import batch, rotor_batch
 from twin.bench.controller_cost import controller_updates
 from twin.bench.peer import peer
 from twin.bench.single_run import STAND_SET, machine, single_run, stand_single_run
-
+from twin.core import params as paramsets
+from twin.core.errors import UserError
+from twin.io.reallogs import shipped
+from twin.io.reallogs.load import load_log
 
 TARGETS = {
     "single_run_ratio": ("<=", 1.5), "stand_single_run_ratio": ("<=", 1.5), "logging_overhead": ("<=", 0.5), "peer_speedup": (">=", 50.0),
@@ -116,12 +119,6 @@ def mavlink(seconds: float, repeats: int = 1) -> tuple[dict, dict]:
     Every run is kept in the details; a run that fails (a failsafe on a loaded machine, say) is
     listed with its reason and the figure comes from the others.
     """
-    try:
-        from twin.bench import mavlink_figures as mb
-    except ImportError as exc:
-        reason = f"twin.bench.mavlink_figures is not importable ({exc})"
-        return {}, {"mavlink_lockstep_realtime_factor": reason, "mavlink_realtime_p99_latency_ms": reason,
-                    "foxglove_realtime_p99_latency_ms": reason}
     figures, missing, details = {}, {}, {}
     for key, fn, field_name, best, kw in (
             ("mavlink_lockstep_realtime_factor", "lockstep_realtime_factor", "realtime_factor", max, {}),
@@ -172,10 +169,6 @@ def fidelity(quick: bool = False) -> dict:
 
     ``quick`` replays the first run only (a smoke run).
     """
-    from twin.analysis.calibration_quality import closed_loop_targets
-    from twin.analysis.closed_loop_replay import closed_loop_replay
-    from twin.io.reallogs import shipped
-    from twin.io.reallogs.load import load_log
     runs = shipped.closed_loop_runs()
     p = paramsets.load(STAND_SET)
     per = {}

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from twin.bench.suite import run_bench
+from twin.core.outputs import out_file
+from twin.present.bench_table import table, write_json
 
 
 def register(sub) -> None:
@@ -33,8 +36,7 @@ def register(sub) -> None:
 
 def _gym_throughput(quick: bool, say) -> dict:
     """The Gymnasium environments' figures (twin/envs/throughput.py); ImportError without the rl extra."""
-    import gymnasium  # noqa: F401  (the rl extra)
-    from twin.envs.throughput import measure
+    from twin.envs.throughput import measure  # gymnasium: the rl extra
     steps_by_n = {1: 200, 100: 20, 1000: 5} if quick else {1: 2000, 100: 200, 1000: 50}
     return measure(steps_by_n, repeats=1 if quick else 3, say=say)
 
@@ -42,20 +44,16 @@ def _gym_throughput(quick: bool, say) -> dict:
 def _gym_rotor_throughput(quick: bool, say) -> dict:
     """The vector environment on the stand twin against bare batch stepping, for the batch section
     (twin/envs/throughput.py); ImportError without the rl extra."""
-    import gymnasium  # noqa: F401  (the rl extra)
-    from twin.envs.throughput import measure_rotor
+    from twin.envs.throughput import measure_rotor  # gymnasium: the rl extra
     return measure_rotor(100 if quick else 1000, 5 if quick else 100, repeats=1 if quick else 3, say=say)
 
 
 def main(args) -> int:
-    from twin.bench.suite import run_bench  # imports mujoco: not at CLI start (MUJOCO_GL)
-    from twin.present.bench_table import table, write_json
 
     def say(text: str) -> None:
         if not args.quiet:
             print(f"bench: {text}", file=sys.stderr, flush=True)
 
-    from twin.core.outputs import out_file
 
     out_file(args.json)                   # before minutes of measuring
     extras = [("gym", _gym_throughput), ("batch", _gym_rotor_throughput)]

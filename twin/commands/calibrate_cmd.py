@@ -6,9 +6,16 @@ import argparse
 import shlex
 import sys
 
+from twin.analysis.calibrate import calibrate
+from twin.analysis.calibration_inputs import ClosedLoopLog, load_input
+from twin.analysis.calibration_quality import evaluate
+from twin.analysis.identify_disturbance import identify
 from twin.core import params as paramsets
+from twin.core.disturbance_file import to_toml
 from twin.core.errors import UserError
 from twin.core.outputs import out_dir, out_file
+from twin.io.reallogs.reallog import RealLog
+from twin.present.calibration_report import write_report
 
 
 def register(sub) -> None:
@@ -95,10 +102,6 @@ def recorded_command(argv: list) -> str:
 
 
 def main(args) -> int:
-    from twin.analysis.calibrate import calibrate
-    from twin.analysis.calibration_inputs import ClosedLoopLog, load_input
-    from twin.analysis.calibration_quality import evaluate
-    from twin.io.reallogs.reallog import RealLog
 
     if args.disturbance is not None:
         return identify_main(args)
@@ -142,7 +145,6 @@ def main(args) -> int:
     print(f"wrote {target} (cost {cal.initial_cost:.4g} -> {cal.cost:.4g}, {cal.iterations} evaluations, "
           f"{cal.wall_time_s:.0f} s)")
     if report is not None:
-        from twin.present.calibration_report import write_report
         ev = evaluate(cal, progress=say)
         path = write_report(cal, ev, report, command)
         for row in ev.targets["experiments"]:
@@ -161,9 +163,6 @@ def identify_main(args) -> int:
     """``calibrate LOG --controller NAME --disturbance KIND``: one closed-loop run, one disturbance file."""
     import json
 
-    from twin.analysis.calibration_inputs import ClosedLoopLog, load_input
-    from twin.analysis.identify_disturbance import identify
-    from twin.core.disturbance_file import to_toml
 
     if len(args.logs) != 1:
         raise UserError(f"--disturbance identifies from one closed-loop log, got {len(args.logs)}.")

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import shlex
+import sys
 
+from controllers.registry import NAMES as CONTROLLER_NAMES
+from controllers.registry import PAPER_CONTROLLERS, RUNNABLE
 from twin.core import params
-
-from twin.sim import scenarios
+from twin.core.disturbance_file import load
 from twin.core.errors import UserError
-from controllers.registry import NAMES as CONTROLLER_NAMES, RUNNABLE, PAPER_CONTROLLERS
 from twin.plants.plant_registry import PLANT_KINDS
+from twin.sim import scenarios
 
 #: What ``compare`` runs by default: the paper family's controllers that run with their defaults.
 CONTROLLER_CHOICES = PAPER_CONTROLLERS
@@ -54,7 +57,6 @@ def add_disturbance_file(p: argparse.ArgumentParser) -> None:
 
 def load_scenario(args):
     """The scenario of ``--scenario`` with the entries of ``--disturbance`` (if the command has it) added."""
-    from twin.core.disturbance_file import load
     sc = scenarios.load(args.scenario)
     path = getattr(args, "disturbance", None)
     return sc if path is None else scenarios.with_added_disturbances(sc, load(path))
@@ -91,52 +93,13 @@ def add_engine_option(p: argparse.ArgumentParser) -> None:
 
 def command_line() -> str:
     """The command line as typed, for the log's metadata."""
-    import shlex
-    import sys
     return "aero-twin " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def clear_stale(out, written, files=()) -> None:
-    """After a command has written its outputs to ``out``: remove what an earlier run of it left there
-    and this one did not write (the paper's figures and ``files``), and say so.
-
-    The policy of every command with an ``--out`` directory: the directory is new, empty or the same
-    command's (:func:`twin.core.outputs.out_dir` with ``owner`` refuses any other); what the command
-    owns in it is replaced, and owned files this run did not write are removed once it has finished
-    (docs/cli.md). Other files are never touched.
-    """
-    from twin.core.outputs import remove_stale, stale_note
-    from twin.present.plots import FIGURE_KINDS
-
-    note = stale_note(remove_stale(out, [f"{k}.png" for k in FIGURE_KINDS] + list(files), written))
-    if note:
-        print(note)
 
 
 def add_video_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--video", action="store_true",
                    help=f"also replay {what} offscreen as H.264 MP4 (640x480, 30 fps, tracking camera, reference "
                         "ghost); needs EGL or OSMesa (scripts/setup installs them)")
-
-
-def write_video(recording, path, quiet: bool = False):
-    """Replay ``recording`` into the MP4 ``path`` with a progress bar; returns the path."""
-    # imported when a video is asked for: the renderer's modules are not needed to build the parser
-    from twin.present.progress import Progress
-    from twin.present.playback import render_recording
-
-    bars = []
-
-    def progress(done, total):
-        if not bars:
-            bars.append(Progress(total, f"video {path}", enabled=not quiet))
-        bars[0].update(done)
-
-    try:
-        return render_recording(recording, path, ghost=True, progress=progress)
-    finally:
-        for bar in bars:
-            bar.close()
 
 
 def add_policy_options(p: argparse.ArgumentParser) -> None:

@@ -4,14 +4,28 @@ from __future__ import annotations
 
 import argparse
 
-from twin.sim import scenarios
-from twin.commands.common import (add_disturbance_file, load_scenario, CONTROLLER_CHOICES, WITH_POLICY, add_plant, add_policy_options, add_run_options,
-                                  add_scenario, check_policy, clear_stale, command_line)
-from twin.sim.experiment import check_run, run_scenario
+from twin.commands.common import (
+    CONTROLLER_CHOICES,
+    WITH_POLICY,
+    add_disturbance_file,
+    add_plant,
+    add_policy_options,
+    add_run_options,
+    add_scenario,
+    check_policy,
+    command_line,
+    load_scenario,
+)
+from twin.commands.live_options import LiveSession, add_live_options
+from twin.commands.run_outputs import clear_stale
+from twin.core.errors import UserError
 from twin.core.outputs import out_dir
-from twin.io.log import mcap_log
-from twin.present.progress import Progress
 from twin.core.summary import write_summary
+from twin.io.log import mcap_log
+from twin.present.error_tables import error_table
+from twin.present.plots import comparison_figures
+from twin.present.progress import Progress
+from twin.sim.experiment import check_run, run_scenario
 
 
 def register(sub) -> None:
@@ -32,22 +46,17 @@ def register(sub) -> None:
                         "(default: %(default)s)")
     add_policy_options(p)
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default: %(default)s)")
-    from twin.commands.live_options import add_live_options
     add_live_options(p)
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
-    from twin.present.error_tables import error_table
-    from twin.core.errors import UserError
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in names if c not in WITH_POLICY]
     if bad or not names:
         raise UserError(f"--controllers: unknown controller(s) {', '.join(bad) or '(none given)'}; "
                         f"choose from {', '.join(WITH_POLICY)}.")
     check_policy(names, args)
-    from twin.commands.live_options import LiveSession
     sc = load_scenario(args)
     checked = check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration,
                         plant_kind=args.plant)

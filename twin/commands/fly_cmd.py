@@ -6,16 +6,20 @@ import argparse
 import signal
 import sys
 
-from twin.sim import scenarios
-from twin.commands.common import (WITH_POLICY, add_policy_options, add_scenario, check_policy, clear_stale,
-                                  seed)
+from twin.commands.common import WITH_POLICY, add_policy_options, add_scenario, check_policy, seed
+from twin.commands.live_options import LiveSession, add_live_options
+from twin.commands.run_outputs import clear_stale
 from twin.core.outputs import out_dir
-from twin.sim.experiment import check_run
+from twin.core.summary import write_summary
+from twin.io.live.mailbox import Mailbox
+from twin.io.log import McapRecorder
 from twin.io.mavlink.fly import fly_scenario
 from twin.io.mavlink.remote_plant import VehicleStopped
 from twin.io.mavlink.signing import load_key
+from twin.present.plots import paper_figures
 from twin.present.progress import Progress
-from twin.core.summary import write_summary
+from twin.sim import scenarios
+from twin.sim.experiment import check_run
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14560"
 
@@ -57,7 +61,6 @@ def register(sub) -> None:
     p.add_argument("--no-log", action="store_true", help="do not write DIR/run.mcap")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--out", default="out/fly", metavar="DIR", help="output directory (default: %(default)s)")
-    from twin.commands.live_options import add_live_options
     add_live_options(p)
     p.set_defaults(func=main)
 
@@ -69,23 +72,19 @@ def _raise_interrupt(signum, frame):
 def _recorders(args, out):
     if args.no_log:
         return []
-    from twin.io.log import McapRecorder
     return [McapRecorder(out / "run.mcap", extra_meta={"command": "fly " + " ".join(sys.argv[2:])})]
 
 
 def main(args) -> int:
-    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_policy([args.controller], args)
     sc = scenarios.load(args.scenario)
     check_run(sc, controller_params=args.controller_params, duration=args.duration)
     key = load_key(args.signing_key) if args.signing_key else None
     out = out_dir(args.out, owner="fly")
-    from twin.commands.live_options import LiveSession
     mailbox = bridge = None
     if args.live is not None:       # the controller's parameters in Foxglove, applied between steps
-        from twin.io.live.mailbox import Mailbox
-        from twin.io.live.tuning import ParamBridge
         mailbox = Mailbox()
+        from twin.io.live.tuning import ParamBridge  # foxglove-sdk: the live extra
         bridge = ParamBridge(None, mailbox)
     live = LiveSession(args, f"aero-twin fly {sc.name} {args.controller}", quiet=args.quiet, listener=bridge)
     try:

@@ -8,9 +8,10 @@ import math
 from pathlib import Path
 
 from twin.analysis import identify
-
 from twin.core import params
 from twin.core.errors import UserError
+from twin.core.outputs import out_file
+from twin.io.log import read_recording
 from twin.plants.plant_registry import PLANT_KINDS
 
 
@@ -71,8 +72,6 @@ def _prior(arg, meta: dict):
 def main(args) -> int:
     if not (math.isfinite(args.smoothing_ms) and args.smoothing_ms > 0):
         raise UserError(f"--smoothing-ms must be a positive number of milliseconds, got {args.smoothing_ms}.")
-    from twin.core.outputs import out_file
-    from twin.io.log import read_recording
 
     out = out_file(args.out)
     if args.json:

@@ -9,6 +9,11 @@ import argparse
 import sys
 import time
 
+from twin.core.errors import UserError
+from twin.io.live.recorder import LiveRecorder
+from twin.io.live.server import LiveServer, parse_address
+from twin.plants.mujoco_plant import model_xml
+
 
 def add_live_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("live view in Foxglove (docs/live.md)")
@@ -36,7 +41,6 @@ class LiveSession:
     """
 
     def __init__(self, args, name: str, quiet: bool = False, listener=None):
-        from twin.core.errors import UserError
         self.args = args
         self.quiet = quiet
         self.server = None
@@ -52,7 +56,6 @@ class LiveSession:
         if not (speed >= 0 and speed < 1e6):
             raise UserError(f"--speed must be a number >= 0 (1 real time, 0 as fast as it goes), got {speed}.")
         self.speed = speed
-        from twin.io.live.server import LiveServer, parse_address
         host, port = parse_address(args.live)
         self.server = LiveServer(host, port, name=name, listener=listener)
         if listener is not None:
@@ -67,7 +70,6 @@ class LiveSession:
         """``[the live recorder]`` (the same one for every run of the command), or ``[]``."""
         if self.server is None:
             return []
-        from twin.io.live.recorder import LiveRecorder
         if self._recorder is None:
             self._recorder = LiveRecorder(self.server, speed=self.speed, mailbox=mailbox,
                                           wait_client_s=self.wait_client_s)
@@ -83,7 +85,6 @@ class LiveSession:
             out = list(inner(true_params)) if inner is not None else []
             live = self.recorders()
             if live:
-                from twin.plants.mujoco_plant import model_xml
                 live[0].model_xml = model_xml(true_params)
             return out + live
         return make

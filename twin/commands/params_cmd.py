@@ -9,6 +9,9 @@ from __future__ import annotations
 import argparse
 
 from twin.core import params
+from twin.core.errors import UserError
+from twin.core.outputs import out_file, write_text
+from twin.plants.plant_registry import PLANT_KINDS, make_plant
 
 
 def register(sub) -> None:
@@ -48,8 +51,6 @@ def check_plants(p, where: str) -> None:
     UserError
         ``<where>: the <kind> plant refuses it: ...`` for the first plant that refuses the set.
     """
-    from twin.core.errors import UserError
-    from twin.plants.plant_registry import PLANT_KINDS, make_plant
 
     for kind in PLANT_KINDS:
         try:
@@ -69,7 +70,6 @@ def _check(args) -> int:
 def _save(args) -> int:
     import dataclasses
 
-    from twin.core.outputs import out_file, write_text
 
     out_file(args.output)                       # a bad path is refused before the set is read
     p = params.load(args.name)

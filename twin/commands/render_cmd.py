@@ -6,7 +6,13 @@ from __future__ import annotations
 import argparse
 import time
 
+from twin.core.outputs import check_suffix, out_file
+from twin.io.log import read_recording
+from twin.present.gl_context import loaded_opengl_platform
+from twin.present.playback import CAMERA_TOPIC, add_camera_to_log, frame_count, render_recording
+from twin.present.progress import Progress
 from twin.present.scene import CAMERAS, QUALITIES
+from twin.present.video import parse_size
 
 
 def register(sub) -> None:
@@ -42,13 +48,7 @@ def register(sub) -> None:
 
 def _render(args) -> int:
     # imported when the command runs: the CLI imports every command module to build its parser
-    from twin.io.log import read_recording
-    from twin.present.progress import Progress
-    from twin.present.gl_context import loaded_opengl_platform
-    from twin.present.playback import CAMERA_TOPIC, add_camera_to_log, frame_count, render_recording
-    from twin.present.video import parse_size
 
-    from twin.core.outputs import check_suffix, out_file
 
     into_log = check_suffix(args.output, {".mp4": "an H.264 video", ".mcap": "a copy of the log with the video"}) \
         == ".mcap"

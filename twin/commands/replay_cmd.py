@@ -8,10 +8,20 @@ import json
 import sys
 
 from controllers.registry import NAMES as CONTROLLER_NAMES
-from twin.core import params as paramsets
-from twin.core.errors import UserError
+from controllers.registry import entry
+from twin.analysis.closed_loop_replay import check_reference, closed_loop_replay, sample_period
+from twin.analysis.replay import check_measured_columns, replay
 from twin.commands.common import PLANT_KINDS
+from twin.core import params as paramsets
+from twin.core.disturbance_file import load
+from twin.core.errors import UserError
 from twin.core.outputs import out_dir
+from twin.io.reallogs.csvlog import write_csv
+from twin.io.reallogs.load import load_log
+from twin.present import closed_loop_plots
+from twin.present.progress import Progress
+from twin.present.realstand_plots import overlay
+from twin.sim import scenarios
 
 
 def register(sub) -> None:
@@ -69,7 +79,6 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.io.reallogs.load import load_log
 
     for opt in ("controller_params", "scenario", "disturbance"):
         if getattr(args, opt) is not None and args.controller is None:
@@ -81,10 +90,6 @@ def main(args) -> int:
 
 
 def _open_loop(args, log) -> int:
-    from twin.analysis.replay import check_measured_columns, replay
-    from twin.io.reallogs.csvlog import write_csv
-    from twin.present.progress import Progress
-    from twin.present.realstand_plots import overlay
 
     check_measured_columns(log)
     p = paramsets.load(args.params)
@@ -111,11 +116,6 @@ def _open_loop(args, log) -> int:
 
 
 def _closed_loop(args, log) -> int:
-    from controllers.registry import entry
-    from twin.analysis.closed_loop_replay import check_reference, closed_loop_replay, sample_period
-    from twin.io.reallogs.csvlog import write_csv
-    from twin.present import closed_loop_plots
-    from twin.present.progress import Progress
 
     e = entry(args.controller)
     check_reference(log)
@@ -124,11 +124,9 @@ def _closed_loop(args, log) -> int:
     belief = paramsets.load(args.controller_params) if args.controller_params else None
     config = None
     if args.scenario is not None:
-        from twin.sim import scenarios
         config = scenarios.load(args.scenario).config_for(e.name)
     changes = ()
     if args.disturbance is not None:
-        from twin.core.disturbance_file import load
         changes = load(args.disturbance)
     out = out_dir(args.out)
     bar = Progress(1.0, f"replay {log.name} with {e.name}", enabled=not args.quiet)

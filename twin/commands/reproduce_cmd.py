@@ -8,17 +8,19 @@ import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from controllers.stability import StabilityWarning, check_stability
-
-from twin.sim import scenarios
-from twin.commands.common import PLANT_KINDS, add_engine_option
-from twin.core.errors import UserError
 from controllers.registry import PAPER_CONTROLLERS
-from twin.sim.experiment import check_run, margins_dict, run_scenario
+from controllers.stability import StabilityWarning, check_stability
+from twin.commands.common import PLANT_KINDS, add_engine_option
+from twin.commands.run_outputs import clear_stale, write_video
+from twin.core.errors import UserError
 from twin.core.outputs import out_dir
-from twin.io.log import mcap_log
-from twin.present.progress import Progress
 from twin.core.summary import write_summary
+from twin.io.log import mcap_log
+from twin.present.plots import comparison_figures
+from twin.present.progress import Progress
+from twin.present.report import write_report
+from twin.sim import scenarios
+from twin.sim.experiment import check_run, margins_dict, run_scenario
 
 CASES = ("case1", "case2", "case3")
 #: Case III once more on the calibrated stand twin (rotor fidelity), the controllers still believing
@@ -74,8 +76,6 @@ def _warn_eq24(cases) -> None:
 
 
 def main(args) -> int:
-    from twin.present.plots import comparison_figures  # matplotlib: imported when a command draws, not for every --help
-    from twin.present.report import write_report
     if args.jobs < 1:
         raise UserError(f"--jobs must be at least 1, got {args.jobs}.")
     runs = CASES if args.no_stand else (STAND_CASE[0],) + CASES
@@ -121,7 +121,6 @@ def main(args) -> int:
                 margins[c] = margins_dict(sc)
             texts[c] = sc.description
         if args.video:
-            from twin.commands.common import write_video
             for c in CASES:
                 write_video(recordings[c]["learning"], out / c / "learning.mp4", args.quiet)
         stand = None if args.no_stand else _stand(out, results, args.plant, comparison_figures)
@@ -130,7 +129,6 @@ def main(args) -> int:
     finally:
         bar.close(wall)
     print(f"wrote {report}: {len(jobs)} runs, {wall:.1f} s wall-clock")
-    from twin.commands.common import clear_stale
     for c in CASES:
         d = out / c
         written = [d / "summary.json", *figures[c].values()] + ([] if args.no_log else

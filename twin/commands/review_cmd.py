@@ -6,7 +6,11 @@ from __future__ import annotations
 import argparse
 
 from twin.analysis.review import compare_logs
-from twin.commands.common import clear_stale
+from twin.commands.run_outputs import clear_stale
+from twin.core.outputs import out_dir
+from twin.present.log_pair import FILES as PAIR_FILES
+from twin.present.log_pair import table_text, write_pair
+from twin.present.log_review import review_log
 
 
 def register(sub) -> None:
@@ -34,13 +38,10 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.core.outputs import out_dir
-    from twin.present.log_pair import FILES as PAIR_FILES
 
     out_dir(args.out, owner="review")
     if args.other is not None:
         return main_pair(args)
-    from twin.present.log_review import review_log  # matplotlib: only the command that draws loads it
     result = review_log(args.file, args.out)
     s = result.summary
     rms = s.get("rms_error_deg") or {}
@@ -65,7 +66,6 @@ def main_pair(args) -> int:
     """``review A B``: the two logs compared (:func:`twin.analysis.review.compare_logs`), drawn and written."""
     from pathlib import Path
 
-    from twin.present.log_pair import FILES as PAIR_FILES, table_text, write_pair
 
     pair = compare_logs(args.file, args.other)
     files = write_pair(pair, args.out)

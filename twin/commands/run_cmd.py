@@ -4,16 +4,26 @@ from __future__ import annotations
 
 import argparse
 
-from twin.sim import scenarios
-from twin.commands.common import (add_disturbance_file, load_scenario, WITH_POLICY, add_plant, add_policy_options, add_run_options, add_scenario,
-                                  add_video_option, check_policy, clear_stale, command_line, write_video)
-from twin.sim.experiment import check_run, run_scenario
+from twin.commands.common import (
+    WITH_POLICY,
+    add_disturbance_file,
+    add_plant,
+    add_policy_options,
+    add_run_options,
+    add_scenario,
+    add_video_option,
+    check_policy,
+    command_line,
+    load_scenario,
+)
 from twin.commands.live_options import LiveSession, add_live_options
+from twin.commands.run_outputs import clear_stale, write_video
 from twin.core.outputs import out_dir
-from twin.io.log import mcap_log
-from twin.present.progress import Progress
 from twin.core.summary import write_summary
-
+from twin.io.log import mcap_log
+from twin.present.plots import paper_figures
+from twin.present.progress import Progress
+from twin.sim.experiment import check_run, run_scenario
 
 #: The files 'run' writes in its --out directory besides the figures.
 RUN_FILES = ("summary.json", "run.mcap", "video.mp4")
@@ -51,7 +61,6 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from twin.present.plots import paper_figures  # matplotlib: imported when a command draws, not for every --help
     check_policy([args.controller], args)
     sc = load_scenario(args)
     checked = check_run(sc, params=args.params, controller_params=args.controller_params, duration=args.duration,

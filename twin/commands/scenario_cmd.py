@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import tomli_w
 
+from controllers.registry import CONTROLLERS, RUNNABLE
+from twin.core.outputs import out_file
 from twin.sim import scenarios
+from twin.sim.experiment import check_run
 
 
 def register(sub) -> None:
@@ -25,7 +28,6 @@ def register(sub) -> None:
 
 
 def _save(a) -> int:
-    from twin.core.outputs import out_file
 
     scenarios.save(scenarios.load(a.name), out_file(a.output))
     print(f"wrote {a.output}")
@@ -33,8 +35,6 @@ def _save(a) -> int:
 
 
 def _check(a) -> int:
-    from controllers.registry import RUNNABLE
-    from twin.sim.experiment import check_run
 
     sc = scenarios.load(a.file)
     # what 'run' checks before it starts (the same function): the parameter sets, the duration, each
@@ -56,7 +56,6 @@ def controller_lines(sc) -> list[str]:
     Nested tables are flattened to dotted keys (``pitch.k1_0 = 5.0``); a configuration equal to the
     controller's defaults says so.
     """
-    from controllers.registry import CONTROLLERS
 
     def value(v) -> str:
         if isinstance(v, (list, tuple)):

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from twin.core import params
+from twin.core.errors import UserError
+from twin.core.outputs import check_suffix, out_file
+from twin.core.units import rad
+from twin.present.gl_context import loaded_opengl_platform
+from twin.present.playback import render_snapshot
 from twin.present.scene import CAMERAS, QUALITIES
+from twin.present.video import parse_size
 
 
 def register(sub) -> None:
@@ -40,18 +47,11 @@ def _snapshot(args) -> int:
     # imported when the command runs: the CLI imports every command module to build its parser
     import math
 
-    from twin.core import params
-    from twin.core.errors import UserError
-    from twin.present.gl_context import loaded_opengl_platform
-    from twin.present.playback import render_snapshot
-    from twin.core.units import rad
-    from twin.present.video import parse_size
 
     for name in ("pitch", "yaw", "ref_pitch", "ref_yaw"):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise UserError(f"--{name.replace('_', '-')} must be a finite angle in degrees, got {value}.")
-    from twin.core.outputs import check_suffix, out_file
 
     check_suffix(args.output, {".png": "a PNG image"})
     out_file(args.output)

@@ -10,16 +10,45 @@ import sys
 import time
 from pathlib import Path
 
-from twin.analysis.sweep import (ENGINES, EXECUTORS, Layout, check_some_ran, execute, parse_vary, plan_sweep,
-                                 resume_refusal, run_job, summarize_sweep)
+from twin.analysis.sweep import (
+    ENGINES,
+    EXECUTORS,
+    Layout,
+    check_some_ran,
+    execute,
+    parse_vary,
+    plan_sweep,
+    resume_refusal,
+    run_job,
+    summarize_sweep,
+)
 from twin.analysis.sweep_estimate import MEM_AVAILABLE_ENV, check_fits, estimate, rss_bytes
-from twin.commands.common import WITH_POLICY, add_policy_options, add_scenario, check_policy, seed, add_disturbance_file, load_scenario
+from twin.commands.common import (
+    WITH_POLICY,
+    add_disturbance_file,
+    add_policy_options,
+    add_scenario,
+    check_policy,
+    load_scenario,
+    seed,
+)
 from twin.core.errors import UserError
 from twin.core.outputs import out_dir
 from twin.plants.plant_registry import PLANT_KINDS as PLANTS
 from twin.present.progress import Progress
-from twin.present.sweep_report import (FAILED_TABLE, STATE, DrawsTable, figure_names, finished_rows, header,
-                                       read_rows, read_state, rows_text, write_report, write_state)
+from twin.present.sweep_report import (
+    FAILED_TABLE,
+    STATE,
+    DrawsTable,
+    figure_names,
+    finished_rows,
+    header,
+    read_rows,
+    read_state,
+    rows_text,
+    write_report,
+    write_state,
+)
 from twin.sim.experiment import check_run
 
 DEFAULT_OUT = "out/sweep"

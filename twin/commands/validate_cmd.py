@@ -6,11 +6,18 @@ import argparse
 import sys
 import warnings
 
-from twin.sim import scenarios
+from controllers.registry import PAPER_CONTROLLERS
+from twin.analysis import disturbed_runs, realstand, realstand_closed_loop, validate
+from twin.analysis.disturbed_runs import STUDY
 from twin.commands.common import seed
 from twin.core.errors import UserError
-from controllers.registry import PAPER_CONTROLLERS
-from twin.core.outputs import out_dir
+from twin.core.outputs import out_dir, remove_stale, stale_note
+from twin.io.reallogs import shipped
+from twin.present import realstand_closed_loop_report
+from twin.present.disturbed_runs_report import figures, markdown
+from twin.present.realstand_report import write
+from twin.present.validation_report import write_report
+from twin.sim import scenarios
 
 
 def register(sub) -> None:
@@ -62,8 +69,6 @@ def main(args) -> int:
         scenarios.load(c)  # refuses an unknown scenario before any work
     _stand_experiments(args)  # and an unknown real experiment
     _disturbed_kinds(args)    # and an unknown disturbed kind
-    from twin.analysis import validate
-    from twin.present.validation_report import write_report
 
     say = None if args.quiet else (lambda text: print(f"validate: {text}", file=sys.stderr, flush=True))
     out = out_dir(args.out, owner="validate")
@@ -72,7 +77,6 @@ def main(args) -> int:
         v = validate.validate(n=args.samples, seed=args.seed, profile_duration=args.profile_duration, cases=cases,
                               case_duration=args.case_duration, controller=args.controller, progress=say)
     doc = write_report(v, out)
-    from twin.core.outputs import remove_stale, stale_note
 
     owned = ["report.md", "report.json", "instantaneous.png", "convergence.png", "closed_loop.png", "limits.png"]
     owned += [p.name for p in out.glob("trajectory_*.png")]
@@ -98,7 +102,6 @@ def main(args) -> int:
 
 def _stand_experiments(args):
     """The real experiments asked for (None for none); refuses an unknown name."""
-    from twin.io.reallogs import shipped
     spec = args.real_stand.strip().lower()
     if spec == "none":
         return None
@@ -112,7 +115,6 @@ def _stand_experiments(args):
 
 def _disturbed_kinds(args) -> list:
     """The kinds of ``--disturbed`` (refused in one sentence if unknown)."""
-    from twin.analysis.disturbed_runs import STUDY
     if args.disturbed.strip() == "none":
         return []
     kinds = [k.strip() for k in args.disturbed.split(",") if k.strip()]
@@ -127,10 +129,6 @@ def _real_stand(args, out, say):
     names = _stand_experiments(args)
     if names is None:
         return None
-    from twin.analysis import realstand, realstand_closed_loop
-    from twin.io.reallogs import shipped
-    from twin.present import realstand_closed_loop_report
-    from twin.present.realstand_report import write
     res = realstand.run(names, args.stand_params, progress=say)
     doc, md = write(res, out)
     closed = [n for n in names if n in shipped.closed_loop_runs()]
@@ -138,10 +136,8 @@ def _real_stand(args, out, say):
         res = realstand_closed_loop.run(closed, args.stand_params, progress=say)
         doc["closed_loop"], more = realstand_closed_loop_report.write(res, out)
         md += "\n" + more
-        from twin.analysis import disturbed_runs
         kinds = _disturbed_kinds(args)
         if kinds and disturbed_runs.IDENTIFY_FROM in closed:
-            from twin.present.disturbed_runs_report import figures, markdown
             result = disturbed_runs.run(kinds, args.stand_params, runs=closed, progress=say)
             figs = figures(result, out)
             study = disturbed_runs.to_json(result)

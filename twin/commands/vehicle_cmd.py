@@ -10,14 +10,23 @@ import time
 from pathlib import Path
 
 from twin.core import params as paramsets
+from twin.core.disturbance_file import load
 from twin.core.errors import UserError
+from twin.core.outputs import out_dir, out_file
+from twin.io.live.server import parse_address
+from twin.io.log import McapRecorder
 from twin.io.mavlink import protocol as P
+from twin.io.mavlink import step_codec
 from twin.io.mavlink.channel import open_channel
 from twin.io.mavlink.settings import plant_engine
-from twin.io.mavlink import step_codec
 from twin.io.mavlink.signing import load_key
+from twin.io.mavlink.stats import VEHICLE_PHASES
 from twin.io.mavlink.vehicle import MODES, Vehicle
 from twin.io.mavlink.watchdog import DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S
+from twin.plants.hardware.quanser import QuanserConfig, QuanserPlant
+from twin.plants.mujoco_plant import model_xml
+from twin.plants.plant_registry import make_plant
+from twin.sim.kernel.stepper import compiled_or_python
 
 BACKENDS = ("twin", "mujoco", "analytic", "quanser")
 DEFAULT_LISTEN = "udpin:127.0.0.1:14560"
@@ -111,17 +120,13 @@ def plant_factory(args):
         if args.disturbance is not None:
             raise UserError("--disturbance adds a payload or friction to a simulated stand; the quanser backend "
                             "is the real one (put the mass on it).")
-        from twin.plants.hardware.quanser import QuanserConfig, QuanserPlant
         plant = QuanserPlant(cfg=QuanserConfig(card_type=args.card, card_id=args.card_id), control_period=dt)
         return (lambda disturbance, realism: plant), False
-    from twin.plants.plant_registry import make_plant
     kind = "analytic" if args.backend == "analytic" else "mujoco"
     true_params = paramsets.load(args.params)
-    from twin.sim.kernel.stepper import compiled_or_python
     # fail now, in one sentence, if it cannot be built (or not stepped as --engine asks)
     changes = ()
     if args.disturbance is not None:
-        from twin.core.disturbance_file import load
         changes = load(args.disturbance)
     compiled_or_python(make_plant(kind, true_params, control_period=dt, changes=changes), args.engine).close()
 
@@ -138,7 +143,6 @@ def write_stats(stats, path, **extra) -> None:
            "rejected": dict(stats.rejected), "failsafes": [reason for _, reason in stats.failsafes],
            "overruns": stats.overruns, "cpu_s": stats.cpu_s, **stats.percentiles()}
     if stats.phases is not None:
-        from twin.io.mavlink.stats import VEHICLE_PHASES
         doc["phases"] = {"columns": ["step", *VEHICLE_PHASES], "clock": "CLOCK_MONOTONIC ns",
                          "rows": [list(r) for r in stats.phases]}
     Path(path).write_text(json.dumps(doc, indent=2) + "\n")
@@ -156,7 +160,6 @@ def log_path(args) -> Path | None:
         if args.log:
             raise UserError("--log and --no-log contradict each other; give one.")
         return None
-    from twin.core.outputs import out_dir, out_file
 
     if args.log:
         return out_file(args.log)
@@ -190,12 +193,10 @@ def main(args) -> int:
     mcap_path = log_path(args)            # checked before any link opens or the stand is touched
     fox_address = None
     if args.foxglove is not None:
-        from twin.io.live.server import parse_address
         fox_address = parse_address(args.foxglove, "--foxglove")
     factory, simulated = plant_factory(args)
     mjcf = None                 # the simulated plant's MJCF: the 3D scene of its log and live view
     if simulated:
-        from twin.plants.mujoco_plant import model_xml
         mjcf = model_xml(paramsets.load(args.params))
     channels = []
     links = []            # the Foxglove server, closed with the MAVLink links
@@ -210,7 +211,6 @@ def main(args) -> int:
             channels.append(open_channel(url, f"gcs{i}", *P.VEHICLE_ID, link_id=2 + i, serve=True))
         recorder = None
         if mcap_path is not None:
-            from twin.io.log import McapRecorder
             # lockstep waits for its controller anyway, so it writes its chunks itself (faster, see
             # twin.io.log.writer); realtime must never pause a tick for a write, so a thread does.
             recorder = McapRecorder(mcap_path, extra_meta={"command": "vehicle " + " ".join(sys.argv[2:])},
@@ -220,7 +220,7 @@ def main(args) -> int:
                           command_timeout_s=args.cmd_timeout, heartbeat_timeout_s=args.hb_timeout, log=log,
                           recorder=recorder, trace_phases=args.trace_phases)
         if fox_address is not None:
-            from twin.io.live.vehicle_link import attach
+            from twin.io.live.vehicle_link import attach  # foxglove-sdk: the live extra
             foxglove = attach(vehicle, *fox_address, model_xml=mjcf)
             links.append(foxglove)
             print(f"vehicle: Foxglove on {foxglove.server.url}", file=sys.stderr, flush=True)  # even --quiet: the port

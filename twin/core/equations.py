@@ -47,7 +47,6 @@ import numpy as np
 from twin.core.lanes import ARRAYS, FLOATS, lane_of
 from twin.core.params import ParamSet
 
-
 # -- the pitch stops ---------------------------------------------------------------------------------
 #: Pitch of the beam's mechanical stops, rad: ±62 deg (Quanser AERO User Manual, "the beam stops near ±62 deg";
 #: the shipped real logs' free swings reach -53.8 and +44.1 deg without touching them, docs/stand-model.md).

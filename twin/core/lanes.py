@@ -24,7 +24,6 @@ import math
 
 import numpy as np
 
-
 _F64 = np.dtype(np.float64)
 _array = np.array
 

@@ -22,7 +22,8 @@ from typing import Callable
 import numpy as np
 
 from twin.core.errors import UserError
-from twin.core.params import FLAT_UNITS as UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS
+from twin.core.params import ParamSet
 
 VARY_PATTERN = re.compile(
     r"^\s*([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*(?:\[\d+\])?)\s*=\s*([^%\s]+)\s*%\s*$")

@@ -28,7 +28,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from controllers.observation import Observer, names as observation_names
+from controllers.observation import Observer
+from controllers.observation import names as observation_names
 from twin.core.errors import UserError
 from twin.envs.episodes import draw_episode
 from twin.envs.options import PHYSICS_DT, make_config

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.envs.options import EnvConfig
-from twin.envs.references import draw_reference
 from twin.core.params import ParamSet
 from twin.core.reference import Reference
 from twin.core.variation import draw_sets, draw_values
+from twin.envs.options import EnvConfig
+from twin.envs.references import draw_reference
 
 
 def draw_episode(cfg: EnvConfig, rng: np.random.Generator) -> tuple[ParamSet, Reference]:

@@ -15,18 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.observation import INTEGRAL_LIMIT
+from twin.core import disturbance_file
 from twin.core import params as paramsets
-from twin.sim import scenarios
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
+from twin.core.units import rad
+from twin.core.variation import draw_sets, draw_values, parse_vary
+from twin.envs.references import DRAWN
+from twin.envs.reward import DEFAULT_WEIGHTS, RewardWeights
 from twin.plants.plant_base import Disturbance
 from twin.plants.plant_registry import PLANT_KINDS
 from twin.plants.sensors import Realism
-from twin.envs.references import DRAWN
-from twin.envs.reward import DEFAULT_WEIGHTS, RewardWeights
-from twin.core.units import rad
-from twin.core.variation import draw_sets, draw_values, parse_vary
-from controllers.observation import INTEGRAL_LIMIT
+from twin.sim import scenarios
 
 ENV_ID = "AeroTwin-v0"
 #: The physics step of every simulated environment, s (1 kHz, as the scenarios' runs).
@@ -191,7 +192,6 @@ def _disturbance(value, base: Disturbance) -> Disturbance:
 def _added(value, base: tuple) -> tuple:
     """The option ``added_disturbances``: None (the scenario's), 'none', a disturbance file's path, or a
     sequence of Payload / AddedFriction or of their tables (:mod:`twin.core.disturbance_file`)."""
-    from twin.core import disturbance_file
     if value is None:
         return tuple(base)
     if value is False or value == "none":

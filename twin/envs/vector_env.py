@@ -32,14 +32,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from controllers.observation import Observer
+from twin.core.errors import UserError
 from twin.envs.aero_env import clip_action, spaces
 from twin.envs.episodes import draw_episode
 from twin.envs.options import PHYSICS_DT, make_config
 from twin.envs.references import ReferenceBank
 from twin.envs.reward import tracking_reward
-from twin.core.errors import UserError
-from twin.plants.batch_plants import batch_refusal
-from twin.plants.batch_plants import make_batch_plant
+from twin.plants.batch_plants import batch_refusal, make_batch_plant
 
 _INFO_KEYS = ("t", "state", "volts", "volts_cmd", "saturated")
 

@@ -31,6 +31,7 @@ import types
 import numpy as np
 
 from twin.core.errors import UserError
+from twin.core.measurement import Measurement
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.channel import open_channel
 from twin.io.mavlink.fly import vehicle_settings
@@ -38,7 +39,6 @@ from twin.io.mavlink.param_protocol import f32
 from twin.io.mavlink.remote_plant import SKIP_IDS, RemotePlant, VehicleStopped
 from twin.io.mavlink.signing import load_key
 from twin.io.mavlink.waits import wait
-from twin.core.measurement import Measurement
 
 
 class VehiclePlant:

@@ -73,11 +73,18 @@ from twin.core.errors import UserError
 from twin.core.lanes import ARRAYS
 from twin.core.params import FIELDS, ParamSet
 from twin.plants.mujoco_plant import AxisMap, dynamics_model
-from twin.plants.plant_base import (Disturbance, DisturbanceAuthorityWarning, advance_held, check_authority, check_periods,
-                              check_rotor_lag, disturbance_torque)
+from twin.plants.plant_base import (
+    Disturbance,
+    DisturbanceAuthorityWarning,
+    advance_held,
+    check_authority,
+    check_periods,
+    check_rotor_lag,
+    disturbance_torque,
+)
+from twin.plants.plant_registry import entry
 from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, midstep_speed
 from twin.plants.sensors import Realism, RotorLag, SensorModel
-from twin.plants.plant_registry import entry
 
 #: How :class:`MujocoBatchPlant` gives each rollout its parameters (module docstring).
 PER_ROLLOUT = ("fields", "models")

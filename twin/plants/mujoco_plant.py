@@ -21,15 +21,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from twin.core.disturbance_file import check_position
 from twin.core.equations import PITCH_STOP, STOP_DAMPRATIO, STOP_IMPEDANCE, STOP_TIMECONST
 from twin.core.errors import UserError
 from twin.core.params import ParamSet, check_inertias
-from twin.plants.plant_base import SimulatedPlant
 from twin.plants.mjcf import model_spec, set_linear
-from twin.plants.rotor_model import air_controls, midstep_speed
-from twin.plants.rotor_model import attach_rotors
-from twin.core.disturbance_file import check_position
-from twin.plants.rotor_model import RotorMap, air_coefficients
+from twin.plants.plant_base import SimulatedPlant
+from twin.plants.rotor_model import RotorMap, air_coefficients, air_controls, attach_rotors, midstep_speed
 
 #: Names of the elements of models/aero.xml that a parameter set changes.
 PITCH_JOINT, YAW_JOINT = "pitch", "yaw"

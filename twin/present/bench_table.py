@@ -6,8 +6,6 @@ import json
 from pathlib import Path
 
 
-
-
 def table(doc: dict) -> str:
     """The figures as a plain-text table (what ``aero-twin bench`` prints and the README shows)."""
     rows = [("figure", "measured", "target", "")]

@@ -112,8 +112,34 @@ def requested_backends(environ=None) -> tuple[str, ...]:
         return HEADLESS_BACKENDS
     if requested in HEADLESS_BACKENDS:
         return (requested,)
-    raise UserError(f"MUJOCO_GL={requested!r} is not an offscreen backend; aero-twin renders with "
-                    f"MUJOCO_GL=egl or MUJOCO_GL=osmesa, or chooses itself when MUJOCO_GL is unset.")
+    raise _not_offscreen(requested)
+
+
+#: What MuJoCo's own ``import mujoco`` accepts in MUJOCO_GL on Linux (it raises for anything else).
+MUJOCO_IMPORTABLE = ("", "disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true", "1",
+                     "glfw", "glx", "egl", "osmesa")
+
+
+def check_importable(environ=None) -> None:
+    """Refuse, before anything imports MuJoCo, a MUJOCO_GL that makes ``import mujoco`` itself raise.
+
+    Every command imports MuJoCo (the CLI calls this first); a value it accepts but that needs a display
+    (glfw, glx) is refused by :func:`requested_backends` only when a render starts.
+
+    Raises
+    ------
+    UserError
+        The same sentence as :func:`requested_backends`.
+    """
+    environ = os.environ if environ is None else environ
+    requested = environ.get("MUJOCO_GL", "").strip().lower()
+    if requested not in MUJOCO_IMPORTABLE:
+        raise _not_offscreen(requested)
+
+
+def _not_offscreen(requested: str) -> UserError:
+    return UserError(f"MUJOCO_GL={requested!r} is not an offscreen backend; aero-twin renders with "
+                     f"MUJOCO_GL=egl or MUJOCO_GL=osmesa, or chooses itself when MUJOCO_GL is unset.")
 
 
 def backend_candidates(environ=None) -> tuple[str, ...]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from twin.analysis.realstand_closed_loop import COLUMNS, MODELS, REFERENCE_MODEL, to_json
 from twin.analysis.realstand import EFFECTS
+from twin.analysis.realstand_closed_loop import COLUMNS, MODELS, REFERENCE_MODEL, to_json
 from twin.present import closed_loop_plots
 
 

@@ -15,8 +15,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from twin.io.reallogs.reallog import STATE_COLUMNS  # noqa: E402
 from twin.core.units import deg  # noqa: E402
+from twin.io.reallogs.reallog import STATE_COLUMNS  # noqa: E402
 
 LABELS = {"pitch_rad": ("pitch", "deg", deg), "yaw_rad": ("yaw", "deg", deg),
           "pitch_rate_rad_s": ("pitch rate", "deg/s", deg), "yaw_rate_rad_s": ("yaw rate", "deg/s", deg),

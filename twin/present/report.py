@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from twin.core import params as paramsets
-from twin.core.recording import Recording
-from twin.present.plots import controller_label as _label
 from twin.core.outputs import write_text
+from twin.core.recording import Recording
 from twin.present.error_tables import CAPTIONS, TIE_DEG, error_table, lowest_text, pitch_claim
+from twin.present.plots import controller_label as _label
 from twin.present.stand_report import stand_section
 
 #: The paper's figure numbers per case: tracking, pitch gains, yaw gains, disturbance, voltages.

@@ -19,6 +19,7 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.params import ParamSet
 from twin.core.units import deg
+from twin.plants import mujoco_plant as physics
 from twin.present.gl_context import start_gl
 
 #: Cameras of models/scene.xml.
@@ -80,7 +81,6 @@ def render_spec(p: ParamSet, size: tuple[int, int], ghost: bool, finite_floor: b
     """
     import mujoco  # imported on use: a renderer starts its GL backend first (gl_context)
 
-    from twin.plants import mujoco_plant as physics  # imports mujoco
 
     spec = physics.load_spec(p, scene=True)
     glob = spec.visual.global_
@@ -154,7 +154,6 @@ class SceneRenderer:
         self.gl = start_gl(self.width, self.height)
         import mujoco  # after start_gl, which must see MUJOCO_GL first
 
-        from twin.plants import mujoco_plant as physics  # imports mujoco
 
         try:
             self.model = render_spec(params, (self.width, self.height), ghost, q.finite_floor).compile()

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from twin.present.plots import controller_label as _label
 from twin.present.error_tables import CAPTIONS, error_table, lowest_text, pitch_claim
+from twin.present.plots import controller_label as _label
 
 #: What the paper claims of its hardware run (Section 4.3 and Section 5; qualitative, no numbers given).
 PAPER_CLAIM = ("the learning controller tracks θ_d = 10 sin t deg and ψ_d = 45 sin(t/4) deg on the real AERO "

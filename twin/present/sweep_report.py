@@ -29,7 +29,12 @@ from twin.analysis.sweep import FIGURES, SweepPlan, SweepResult, controller_labe
 from twin.analysis.sweep_draws import Normal, draw_scenarios, draw_sets, is_scenario_field
 from twin.analysis.sweep_stats import SweepStats
 from twin.core.errors import UserError
-from twin.core.params import FLAT_UNITS as UNITS, ParamSet
+from twin.core.params import FLAT_UNITS as UNITS
+from twin.core.params import ParamSet
+from twin.core.units import deg
+from twin.plants.plant_registry import make_plant
+from twin.sim.experiment import controller_for
+from twin.sim.loop import run_loop
 from twin.sim.scenarios import Scenario
 
 #: The record of a sweep in its ``--out``: what it runs, its chunks, its nominal rollout, whether it finished.
@@ -298,10 +303,6 @@ def worst_figure(scens: list[Scenario], controller: str, plant: str, belief: Par
                  draws: list[int], duration: float, path: Path, title: str) -> Path:
     """Tracking errors over time of the worst draws, each re-run alone through :func:`twin.sim.loop.run_loop`
     (draw ``draws[k]``: the parameter set ``sets[k]`` in the scenario ``scens[k]``)."""
-    from twin.sim.experiment import controller_for
-    from twin.sim.loop import run_loop
-    from twin.plants.plant_registry import make_plant
-    from twin.core.units import deg
 
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)

@@ -13,8 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.analysis.validate import (CONTROL_PERIOD_S, MODEL_TOLS, PHYSICS_STEPS_S, ROUND_OFF_FLOOR_RAD, ZERO_PITCH_TOL,
-                                    Validation)
+from twin.analysis.validate import (
+    CONTROL_PERIOD_S,
+    MODEL_TOLS,
+    PHYSICS_STEPS_S,
+    ROUND_OFF_FLOOR_RAD,
+    ZERO_PITCH_TOL,
+    Validation,
+)
 from twin.core.units import deg, rad
 
 

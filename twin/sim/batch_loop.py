@@ -23,8 +23,14 @@ from controllers.registry import make_controller
 from controllers.stability import StabilityWarning
 from twin.core.params import ParamSet
 from twin.core.units import deg
-from twin.plants.batch_plants import (PER_ROLLOUT, AnalyticBatchPlant, BatchMeasurement, MujocoBatchPlant,  # noqa: F401
-                               ParamArrays, make_batch_plant)
+from twin.plants.batch_plants import (  # noqa: F401
+    PER_ROLLOUT,
+    AnalyticBatchPlant,
+    BatchMeasurement,
+    MujocoBatchPlant,
+    ParamArrays,
+    make_batch_plant,
+)
 from twin.sim.loop import closed_loop_steps
 from twin.sim.rows import BASE_CHANNELS, ROTOR_CHANNELS, base_row, channels
 

@@ -14,15 +14,14 @@ from controllers.registry import make_controller
 from controllers.stability import check_stability
 from twin import __version__
 from twin.core import params as paramsets
-from twin.core.errors import UserError
-from twin.sim.loop import run_loop, step_count
 from twin.core.disturbance_file import describe
-from twin.plants.plant_registry import make_plant
+from twin.core.errors import UserError
 from twin.core.recording import Recording
-from twin.sim.scenarios import Scenario, summary_meta
+from twin.plants.plant_registry import make_plant
 from twin.plants.sensors import Realism
 from twin.sim.excitation import excite
-
+from twin.sim.loop import run_loop, step_count
+from twin.sim.scenarios import Scenario, summary_meta
 
 
 @dataclass

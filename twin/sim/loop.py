@@ -22,6 +22,8 @@ import numpy as np
 from twin.core.errors import UserError
 from twin.core.recording import MemoryRecorder, Recording, record_block
 from twin.core.summary import summarize
+from twin.sim.kernel import CompiledLoop, KernelUnavailable
+from twin.sim.kernel.compiled_loop import ENGINES, block_steps, why_not
 from twin.sim.rows import BASE_CHANNELS, ROTOR_CHANNELS, base_row, channels  # noqa: F401  (re-exported)
 
 
@@ -136,7 +138,6 @@ def _why_not_compiled(engine: str, plant, controller, reference) -> str | None:
     Cheap and import-free for a plant the compiled loop does not know (a remote vehicle is armed by
     its reset and must get its first command within the watchdog's 50 ms).
     """
-    from twin.sim.kernel.compiled_loop import ENGINES, why_not
     if engine not in ENGINES:
         raise UserError(f"loop engine must be one of {', '.join(ENGINES)}, got {engine!r}.")
     if engine == "python":
@@ -149,7 +150,6 @@ def _why_not_compiled(engine: str, plant, controller, reference) -> str | None:
 
 def _compiled_loop(engine: str, plant, controller, reference, measurement, n_columns: int):
     """The compiled loop for this run (after the resets), or None if it cannot be loaded and ``engine`` is auto."""
-    from twin.sim.kernel import CompiledLoop, KernelUnavailable
     try:
         return CompiledLoop(plant, controller, reference, measurement, n_columns)
     except KernelUnavailable as exc:
@@ -161,7 +161,6 @@ def _compiled_loop(engine: str, plant, controller, reference, measurement, n_col
 
 def _run_compiled(compiled, n: int, recorders, progress) -> None:
     """Run ``n`` steps in compiled blocks, handing each block to every recorder, then sync the objects."""
-    from twin.sim.kernel.compiled_loop import block_steps
     size = block_steps(n)
     rows = np.empty((size, compiled.n_columns))
     last = None

@@ -37,13 +37,13 @@ import tomli_w
 
 from controllers.learning import LearningConfig
 from controllers.registry import CONTROLLERS, entry
-from twin.core.errors import UserError
-from twin.core.tomlfiles import flag, integer, number, read_document, table, text
-from twin.plants.plant_base import Disturbance
-from twin.core.reference import AxisSignal, Reference
-from twin.plants.sensors import Realism
-from twin.core.units import deg, rad
 from twin.core.disturbance_file import split
+from twin.core.errors import UserError
+from twin.core.reference import AxisSignal, Reference
+from twin.core.tomlfiles import flag, integer, number, read_document, table, text
+from twin.core.units import deg, rad
+from twin.plants.plant_base import Disturbance
+from twin.plants.sensors import Realism
 
 BUILTIN = ("case1", "case2", "case3", "sysid")
 _TOP = {"name", "description", "duration_s", "control_rate_hz", "params", "controller_params",

@@ -28,10 +28,10 @@ import time
 
 import numpy as np
 
+from twin.core.recording import record_block
 from twin.io.log import wellknown
 from twin.io.log.chunks import StepLayout, log_times_ns
 from twin.io.log.schemas import CHANNELS_KEY, row_topics
-from twin.core.recording import record_block
 
 #: A realtime loop's steps are published this often, s (steps gathered in between).
 BATCH_S = 0.005

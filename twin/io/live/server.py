@@ -14,9 +14,8 @@ waits at most :data:`STOP_WAIT_S` for it and leaves the rest to the process' exi
 
 from __future__ import annotations
 
-import threading
-
 import ipaddress
+import threading
 import time
 
 from twin.core.errors import UserError

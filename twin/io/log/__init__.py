@@ -11,13 +11,13 @@ from pathlib import Path
 from twin.io.log.reader import LogContents, read_log, read_recording
 from twin.io.log.recover import Recovered, recover
 from twin.io.log.writer import McapRecorder
+from twin.plants.mujoco_plant import model_xml
 
 
 def mcap_log(path: str | Path, command: str | None = None):
     """A ``make_recorders`` for :func:`run_scenario` that logs the run to the MCAP file ``path``
     with the MJCF of the run's parameter set attached."""
     def make(true_params):
-        from twin.plants.mujoco_plant import model_xml
         extra = {"command": command} if command else None
         # a simulated run: the loop writes its own chunks (twin.io.log.writer explains why it is faster)
         return [McapRecorder(path, model_xml=model_xml(true_params), extra_meta=extra, writes_in_loop=True)]

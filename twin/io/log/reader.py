@@ -32,9 +32,9 @@ from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, 
 from mcap.stream_reader import StreamReader
 
 from twin.core.errors import UserError
+from twin.core.recording import Recording
 from twin.io.log.schemas import CHANNELS_KEY, tag_bytes
 from twin.io.log.wellknown import LEVEL_NAMES
-from twin.core.recording import Recording
 
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 MAGIC = b"\x89MCAP0\r\n"

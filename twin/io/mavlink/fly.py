@@ -17,18 +17,18 @@ from dataclasses import dataclass
 
 from twin.core import params as paramsets
 from twin.core.errors import UserError
-from twin.sim.experiment import RunResult, controller_for, effective_realism, realism_meta, run_meta
-from twin.sim.loop import run_loop
+from twin.core.recording import MemoryRecorder
+from twin.core.summary import summarize
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.channel import open_channel
 from twin.io.mavlink.param_protocol import f32
 from twin.io.mavlink.remote_plant import SKIP_IDS, RemotePlant, VehicleStopped
 from twin.io.mavlink.settings import VehicleIdentity, read_identity
 from twin.io.mavlink.tunables import controller_table
-from twin.core.recording import MemoryRecorder
-from twin.sim.scenarios import Scenario
 from twin.plants.sensors import Realism
-from twin.core.summary import summarize
+from twin.sim.experiment import RunResult, controller_for, effective_realism, realism_meta, run_meta
+from twin.sim.loop import run_loop
+from twin.sim.scenarios import Scenario
 
 #: Channels the link adds to a log (``link.*``), per step.
 LINK_CHANNELS = ("link.round_trip_s", "link.compute_s", "link.held")

@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import math
 import struct
-from operator import add as _add, sub as _sub
+from operator import add as _add
+from operator import sub as _sub
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from twin.io.mavlink.frames import Prepacked, clamp_f32, join_double, split_double
 from twin.core.measurement import Measurement
+from twin.io.mavlink.frames import Prepacked, clamp_f32, join_double, split_double
 
 #: The vehicle and the controller.
 VEHICLE_ID = (1, mavlink.MAV_COMP_ID_AUTOPILOT1)

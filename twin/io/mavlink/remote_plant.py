@@ -32,13 +32,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from twin.core.errors import UserError
+from twin.core.measurement import Measurement
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink import step_codec
-from twin.io.mavlink.transports import MAX_READS_PER_CALL
 from twin.io.mavlink.channel import Channel
-from twin.io.mavlink.waits import lockstep_policy, wait
 from twin.io.mavlink.param_protocol import ParamServer, ParamTable
-from twin.core.measurement import Measurement
+from twin.io.mavlink.transports import MAX_READS_PER_CALL
+from twin.io.mavlink.waits import lockstep_policy, wait
 
 #: Messages a controller does not need to decode (telemetry meant for ground stations).
 _MEASUREMENT_ID = mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY

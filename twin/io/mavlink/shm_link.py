@@ -39,13 +39,13 @@ both sides, so the doorbell is never missed on x86-64.
 from __future__ import annotations
 
 import errno
+import mmap
 import os
 import stat
 import struct
 import tempfile
 import threading
 import time
-import mmap
 
 from twin.core.errors import UserError
 

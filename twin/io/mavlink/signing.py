@@ -24,9 +24,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from twin.core.errors import UserError
 from twin.io.mavlink.frames import IFLAG_SIGNED, SIGNATURE_LEN, STX_V2, crc_extra
-from pymavlink.dialects.v20 import common as mavlink
 
 #: Seconds between the Unix epoch and the MAVLink signing epoch (2015-01-01 00:00:00 UTC).
 SIGNING_EPOCH_UNIX_S = 1420070400

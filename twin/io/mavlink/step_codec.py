@@ -34,6 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from twin.io.mavlink import protocol as P
 from twin.io.mavlink.frames import _ACTUATOR_SIZE, _FLOAT_ARRAY_SIZE
+from twin.sim.kernel.build import cached_library, compile_into
 
 SOURCE = resources.files(__package__).joinpath("step_codec.c")
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math", "-Wall", "-Werror",
@@ -48,7 +49,6 @@ class CodecUnavailable(RuntimeError):
 
 def library_path() -> Path:
     """Where the extension for this source, compiler and Python is (or would be) cached."""
-    from twin.sim.kernel.build import cached_library
     return cached_library("step_codec", SOURCE.read_bytes(), " ".join(CFLAGS).encode(), sys.version.encode(),
                           str(sysconfig.get_config_var("EXT_SUFFIX")).encode())
 
@@ -61,7 +61,6 @@ def build(force: bool = False) -> Path:
     CodecUnavailable
         No compiler, no Python headers, an unwritable cache, or a compiler error (its first line).
     """
-    from twin.sim.kernel.build import compile_into
     out = library_path()
     if out.is_file() and not force:
         return out

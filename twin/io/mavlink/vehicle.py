@@ -51,8 +51,12 @@ from twin.io.mavlink.vehicle_services import ServicesMixin
 from twin.io.mavlink.vehicle_session import SessionMixin
 from twin.io.mavlink.vehicle_stepping import SteppingMixin
 from twin.io.mavlink.waits import lockstep_policy
-from twin.io.mavlink.watchdog import (DEFAULT_COMMAND_TIMEOUT_S, DEFAULT_HEARTBEAT_TIMEOUT_S, CommandWatchdog,
-                                      HeartbeatMonitor)
+from twin.io.mavlink.watchdog import (
+    DEFAULT_COMMAND_TIMEOUT_S,
+    DEFAULT_HEARTBEAT_TIMEOUT_S,
+    CommandWatchdog,
+    HeartbeatMonitor,
+)
 from twin.plants.plant_base import Disturbance
 from twin.plants.sensors import Realism
 

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import UserError
-from twin.io.reallogs.reallog import RealLog, check
 from twin.io.log.reader import read_recording
+from twin.io.reallogs.reallog import RealLog, check
 
 #: MCAP channel -> real-log column.
 MEASURED_CHANNELS = {

@@ -36,12 +36,17 @@ import numpy as np
 from controllers.registry import entry_of as controller_entry_of
 from twin.core.equations import PITCH_STOP, STOP_B, STOP_IMPEDANCE, STOP_KD
 from twin.core.reference import AxisSignal, Reference
+from twin.plants.mujoco_plant import MujocoWarningError
 from twin.plants.plant_registry import entry_of as plant_entry_of
+from twin.plants.rotor_model import air_coefficients
 from twin.sim.excitation import ExcitedController, OpenLoopController
 from twin.sim.kernel import layout
 from twin.sim.kernel.build import KernelUnavailable, load
-from twin.sim.kernel.layout import Config as _Config, Model as _Model, State as _State
-from twin.sim.rows import N_BASE as ROW_BASE, V_CMD as _V_CMD
+from twin.sim.kernel.layout import Config as _Config
+from twin.sim.kernel.layout import Model as _Model
+from twin.sim.kernel.layout import State as _State
+from twin.sim.rows import N_BASE as ROW_BASE
+from twin.sim.rows import V_CMD as _V_CMD
 
 ENGINES = ("auto", "compiled", "python")
 
@@ -162,7 +167,6 @@ class CompiledLoop:
             c.iq = _i2(*(int(i) for i in plant.axes.qpos))
             c.iv = _i2(*(int(i) for i in plant.axes.dof))
             if plant.rotors is not None:
-                from twin.plants.rotor_model import air_coefficients  # imports mujoco: only for a MuJoCo plant
                 r, p = plant.rotors, plant.params
                 c.rotor = 1
                 c.r_dof, c.r_motor, c.r_thrust, c.r_drag = (_i2(*x) for x in (r.dof, r.motor, r.thrust, r.drag))
@@ -264,7 +268,6 @@ class CompiledLoop:
             return ValueError(f"plant received non-finite voltages {[s.bad[0], s.bad[1]]}")
         if code in (_ERR_WARNING, _ERR_STATE):
             import mujoco  # a MuJoCo plant failed: loaded already (imported here so that analytic runs never load it)
-            from twin.plants.mujoco_plant import MujocoWarningError  # imports mujoco, as above
             if code == _ERR_STATE:
                 return MujocoWarningError(f"MuJoCo state became non-finite at t = {s.fail_time:.6g} s: {list(s.bad)}")
             names = [name for name, w in mujoco.mjtWarning.__members__.items()

@@ -27,8 +27,8 @@ from twin.core.reference import AxisSignal, Reference
 from twin.sim.excitation import OpenLoopController
 from twin.sim.kernel import layout
 from twin.sim.kernel.build import KernelUnavailable, load
-from twin.sim.kernel.layout import State as _State
 from twin.sim.kernel.compiled_loop import ROW_BASE, CompiledLoop, why_not
+from twin.sim.kernel.layout import State as _State
 
 _ZERO = Reference(AxisSignal("constant", 0.0, 0.0), AxisSignal("constant", 0.0, 0.0))
 #: The run of doubles of the C ``State`` from ``x`` to ``tau``: x[4], angles, rates, accel, volts, tau.

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from twin.sim import scenarios
-from twin.commands.common import add_scenario
 from controllers.stability import check_stability
+from twin.commands.common import add_scenario
+from twin.sim import scenarios
 
 
 def register(sub) -> None:
