@@ -471,3 +471,28 @@ def test_the_compiled_plant_step_gives_the_python_plants_measurements(kind, real
     assert np.any(a.disturbance != 0.0)
     c.close()
     py.close()
+
+
+def test_one_stale_disarmed_heartbeat_after_the_reset_is_not_a_disarm_but_a_second_one_or_a_disarmed_step_is():
+    from twin.io.mavlink.remote_plant import VehicleStopped
+    disarmed = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0,
+                                                 mavlink.MAV_STATE_STANDBY, 3)
+    armed = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_HELICOPTER, mavlink.MAV_AUTOPILOT_GENERIC,
+                                              mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0, mavlink.MAV_STATE_ACTIVE, 3)
+    with vehicle_thread() as (veh, port):
+        plant, ch = remote(port)
+        try:
+            plant.reset([0.0, 0.0, 0.0, 0.0])
+            plant._on_heartbeat(disarmed)            # as if sent before the reset: the run goes on
+            plant.step(np.zeros(2))
+            plant._on_heartbeat(armed)
+            plant._on_heartbeat(disarmed)
+            with pytest.raises(VehicleStopped, match="disarmed during the run"):
+                plant._on_heartbeat(disarmed)
+            plant.reset([0.0, 0.0, 0.0, 0.0])
+            veh.disarm("by the test")                # the vehicle really disarms: the next step says so
+            with pytest.raises(VehicleStopped, match="disarmed during the run"):
+                plant.step(np.zeros(2))
+        finally:
+            plant.close()
+            ch.close()

@@ -130,6 +130,7 @@ class RemotePlant:
         self._echoes: dict[str, int] = {}     # PARAM_VALUEs received per name (set_vehicle_param counts answers)
         self._next_heartbeat = 0.0
         self._expect_armed = False
+        self._disarmed_beats = 0       # disarmed heartbeats since the arming (_on_heartbeat)
         self._k = 0
         self._last: tuple[Measurement, int, float] | None = None   # (m, stamp, arrival)
         self._sending = None        # (command, sent at, trace stamps) between send_step and receive_step
@@ -260,7 +261,11 @@ class RemotePlant:
     def _on_heartbeat(self, msg) -> None:
         self.vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         self.vehicle_failsafe = msg.system_status == mavlink.MAV_STATE_CRITICAL
-        if self._expect_armed and not self.vehicle_armed:
+        # One disarmed heartbeat handled after the arming may be the reset's own disarm's (seen in a
+        # loaded parallel test run over shared memory); a disarmed measurement says the vehicle
+        # disarmed at once (receive_step), a second disarmed heartbeat when no measurement comes.
+        self._disarmed_beats = 0 if self.vehicle_armed or not self._expect_armed else self._disarmed_beats + 1
+        if self._disarmed_beats >= 2:
             raise VehicleStopped(f"the vehicle disarmed during the run ({self.last_text or 'no reason given'}).")
 
     def _on_text(self, msg) -> None:
@@ -417,6 +422,7 @@ class RemotePlant:
             raise VehicleStopped(f"the vehicle did not arm after the reset ({self.last_text or 'no reason given'}).")
         self.vehicle_armed = True
         self._expect_armed = True
+        self._disarmed_beats = 0
         self._last = (m, stamp, arrival)
         return m
 
