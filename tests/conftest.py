@@ -141,3 +141,4 @@ class PD:
 
     def internals(self):
         return {}
+

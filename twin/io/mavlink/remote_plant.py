@@ -261,11 +261,12 @@ class RemotePlant:
     def _on_heartbeat(self, msg) -> None:
         self.vehicle_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         self.vehicle_failsafe = msg.system_status == mavlink.MAV_STATE_CRITICAL
-        # One disarmed heartbeat handled after the arming may be the reset's own disarm's (seen in a
-        # loaded parallel test run over shared memory); a disarmed measurement says the vehicle
-        # disarmed at once (receive_step), a second disarmed heartbeat when no measurement comes.
+        # Lockstep: one disarmed heartbeat handled after the arming may be the reset's own disarm's (seen
+        # in a loaded parallel test run over shared memory), and a lockstep vehicle answers every step,
+        # its measurement's flags saying at once whether it is armed (receive_step): a second disarmed
+        # heartbeat ends the run. Realtime: the first, since a disarmed realtime stand may stop streaming.
         self._disarmed_beats = 0 if self.vehicle_armed or not self._expect_armed else self._disarmed_beats + 1
-        if self._disarmed_beats >= 2:
+        if self._disarmed_beats >= (2 if self.mode == "lockstep" else 1):
             raise VehicleStopped(f"the vehicle disarmed during the run ({self.last_text or 'no reason given'}).")
 
     def _on_text(self, msg) -> None:
