@@ -10,6 +10,7 @@ own colour (orange pitch-rotor blades, blue yaw-rotor blades) appears in the ren
 from __future__ import annotations
 
 import math
+import ast
 import os
 import subprocess
 import sys
@@ -392,3 +393,15 @@ def test_a_mujoco_gl_mujoco_cannot_import_with_is_refused_by_every_command_and_g
     assert not (tmp_path / "r").exists()
     ok = run_cli("run", "--duration", "0.05", "--no-log", "--quiet", "--out", tmp_path / "g", env={"MUJOCO_GL": "glfw"})
     assert ok.returncode == 0, ok.stderr
+
+
+def test_the_values_the_cli_lets_through_are_mujocos_own():
+    """gl_context.MUJOCO_IMPORTABLE copies what ``import mujoco`` accepts; this holds it to MuJoCo's list
+    (read in a child with MUJOCO_GL unset, where MuJoCo defines it) and its switch-off words."""
+    from twin.present.gl_context import MUJOCO_IMPORTABLE
+    code = "import mujoco.rendering.classic.gl_context as g; print(repr(g._VALID_MUJOCO_GL))"
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 0, p.stderr
+    valid = set(ast.literal_eval(p.stdout)) | {"disable", "disabled", "off", "false", "0"}
+    assert set(MUJOCO_IMPORTABLE) == valid

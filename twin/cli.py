@@ -82,14 +82,18 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"aero-twin: warning: {message}", file=sys.stderr)
 
 
+def _refuse(exc: UserError) -> int:
+    print(f"aero-twin: error: {exc}", file=sys.stderr)
+    return exc.exit_code
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         check_importable()                 # before the command's module imports MuJoCo
     except UserError as exc:
-        print(f"aero-twin: error: {exc}", file=sys.stderr)
-        return exc.exit_code
+        return _refuse(exc)
     parser = build_parser(command_of(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -100,8 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         with session():
             result = args.func(args)
     except UserError as exc:
-        print(f"aero-twin: error: {exc}", file=sys.stderr)
-        return exc.exit_code
+        return _refuse(exc)
     except KeyboardInterrupt:
         print("aero-twin: interrupted; what was written so far is kept.", file=sys.stderr)
         return 130

@@ -7,9 +7,9 @@ calibration fitted from a multivariate Gaussian with the fit's covariance, clipp
 
 The parameter-set part (the syntax, the uniform draws, validated sets) is :mod:`twin.core.variation`,
 which the Gym environments share. Draws are reproducible per index: draw ``i`` is made from the
-generator of its block of :data:`BLOCK` draws, ``numpy.random.default_rng([seed, stream, i // BLOCK])``
-(one stream for the uniform columns, another for the Gaussian ones), column after column within the
-block. A chunk of draws ``[a, b)`` is then the same whatever the chunks around it, the executor, the
+generator of its block of :data:`~twin.core.variation.BLOCK` draws,
+``numpy.random.default_rng([seed, stream, i // BLOCK])`` (one stream for the uniform columns, another
+for the Gaussian ones), column after column within the block. A chunk of draws ``[a, b)`` is then the same whatever the chunks around it, the executor, the
 number of workers, and whether the sweep ran at once or was resumed (:func:`draw_values` with ``start``).
 """
 
@@ -33,7 +33,7 @@ from twin.core import variation
 from twin.core.errors import UserError
 from twin.core.params import FLAT_UNITS as UNITS
 from twin.core.params import ParamSet
-from twin.core.variation import BLOCK, NORMAL_STREAM, UNIFORM_STREAM, Variation, blocks  # noqa: F401
+from twin.core.variation import NORMAL_STREAM, Variation, blocks
 from twin.sim.scenarios import Scenario, from_dict, to_dict
 
 #: Scenario tables whose numbers ``--vary`` draws (besides the registered controllers' tables, by name).

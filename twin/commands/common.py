@@ -8,8 +8,7 @@ import sys
 
 from controllers.registry import NAMES as CONTROLLER_NAMES
 from controllers.registry import PAPER_CONTROLLERS, RUNNABLE
-from twin.core import params
-from twin.core.disturbance_file import load
+from twin.core import disturbance_file, params
 from twin.core.errors import UserError
 from twin.plants.plant_registry import PLANT_KINDS
 from twin.sim import scenarios
@@ -59,7 +58,7 @@ def load_scenario(args):
     """The scenario of ``--scenario`` with the entries of ``--disturbance`` (if the command has it) added."""
     sc = scenarios.load(args.scenario)
     path = getattr(args, "disturbance", None)
-    return sc if path is None else scenarios.with_added_disturbances(sc, load(path))
+    return sc if path is None else scenarios.with_added_disturbances(sc, disturbance_file.load(path))
 
 
 def add_plant(p: argparse.ArgumentParser) -> None:

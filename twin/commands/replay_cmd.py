@@ -12,8 +12,8 @@ from controllers.registry import entry
 from twin.analysis.closed_loop_replay import check_reference, closed_loop_replay, sample_period
 from twin.analysis.replay import check_measured_columns, replay
 from twin.commands.common import PLANT_KINDS
+from twin.core import disturbance_file
 from twin.core import params as paramsets
-from twin.core.disturbance_file import load
 from twin.core.errors import UserError
 from twin.core.outputs import out_dir
 from twin.io.reallogs.csvlog import write_csv
@@ -127,7 +127,7 @@ def _closed_loop(args, log) -> int:
         config = scenarios.load(args.scenario).config_for(e.name)
     changes = ()
     if args.disturbance is not None:
-        changes = load(args.disturbance)
+        changes = disturbance_file.load(args.disturbance)
     out = out_dir(args.out)
     bar = Progress(1.0, f"replay {log.name} with {e.name}", enabled=not args.quiet)
     try:

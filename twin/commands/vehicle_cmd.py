@@ -9,8 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from twin.core import disturbance_file
 from twin.core import params as paramsets
-from twin.core.disturbance_file import load
 from twin.core.errors import UserError
 from twin.core.outputs import out_dir, out_file
 from twin.io.live.server import parse_address
@@ -127,7 +127,7 @@ def plant_factory(args):
     # fail now, in one sentence, if it cannot be built (or not stepped as --engine asks)
     changes = ()
     if args.disturbance is not None:
-        changes = load(args.disturbance)
+        changes = disturbance_file.load(args.disturbance)
     compiled_or_python(make_plant(kind, true_params, control_period=dt, changes=changes), args.engine).close()
 
     def factory(disturbance, realism):

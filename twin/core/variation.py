@@ -78,7 +78,8 @@ def parse_vary(text: str, other: Callable[[str], bool] | None = None, known: str
     """
     m = VARY_PATTERN.match(text)
     if not m:
-        raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20% or --vary pid.omega=20%.")
+        example = " or --vary pid.omega=20%" if other is not None else ""
+        raise UserError(f"--vary '{text}' must be NAME=PERCENT%, e.g. --vary Jp=20%{example}.")
     name, pct = m.group(1), m.group(2)
     if name not in UNITS and not (other is not None and other(name)):
         what = "a parameter nor a controller's or the scenario's field" if other is not None else "a parameter"
