@@ -31,13 +31,102 @@ def no_gl(reason: str):
 
 
 def run_cli(*args, timeout=300, cwd=None, env=None):
-    """Run ``python -m twin ARGS`` as a real subprocess; returns CompletedProcess (text)."""
+    """Run ``python -m twin ARGS`` as a real subprocess; returns CompletedProcess (text).
+
+    The process is forked from this worker's warm interpreter (tests/cli_zygote.py) when its environment
+    is the one that interpreter started with, else a fresh ``python -m twin``; both run the same main."""
     e = dict(os.environ)
     e.setdefault("MPLBACKEND", "Agg")
     if env:
         e.update(env)
-    return subprocess.run([sys.executable, "-m", "twin", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd or ROOT, env=e)
+    argv = [str(a) for a in args]
+    cmd = [sys.executable, "-m", "twin", *argv]
+    zygote = _zygote()
+    if zygote is None or _import_time(e) != _import_time(zygote.env):
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd or ROOT, env=e)
+    return zygote.run(cmd, argv, str(cwd or ROOT), e, timeout)
+
+
+def _import_time(env: dict) -> dict:
+    """``env`` without what pytest changes per test (PYTEST_CURRENT_TEST), which nothing reads at import."""
+    return {k: v for k, v in env.items() if k != "PYTEST_CURRENT_TEST"}
+
+
+class _Zygote:
+    """The worker's warm interpreter (tests/cli_zygote.py) and how to ask it for a command line."""
+
+    def __init__(self, env: dict):
+        import tempfile
+        self.env = env
+        self.dir = Path(tempfile.mkdtemp(prefix="aero-twin-zygote-"))
+        self.socket = str(self.dir / "zygote.sock")
+        self.proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "cli_zygote.py"), self.socket],
+                                     stdout=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        if self.proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the CLI zygote did not start")
+        self.count = 0
+
+    def run(self, cmd, argv, cwd: str, env: dict, timeout: float) -> subprocess.CompletedProcess:
+        import json
+        self.count += 1
+        out, err = self.dir / f"{self.count}.out", self.dir / f"{self.count}.err"
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as conn:
+            conn.connect(self.socket)
+            conn.sendall((json.dumps({"argv": argv, "cwd": cwd, "env": env, "stdout": str(out),
+                                      "stderr": str(err)}) + "\n").encode())
+            conn.settimeout(timeout)
+            reply, pid, code = b"", None, None
+            try:
+                while code is None:
+                    got = conn.recv(4096)
+                    if not got:
+                        break
+                    reply += got
+                    for line in reply.decode().splitlines():
+                        word, _, value = line.partition(" ")
+                        pid = int(value) if word == "pid" else pid
+                        code = int(value) if word == "exit" else code
+            except socket.timeout:
+                if pid is not None:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGKILL)
+                raise subprocess.TimeoutExpired(cmd, timeout, _read(out), _read(err)) from None
+        if code is None:                  # it ended without saying how: killed by a signal
+            code = -signal.SIGKILL
+        result = subprocess.CompletedProcess(cmd, code, _read(out), _read(err))
+        for f in (out, err):
+            f.unlink(missing_ok=True)
+        return result
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+        import shutil
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_text(errors="replace")
+    except OSError:
+        return ""
+
+
+_ZYGOTE: list = []
+
+
+def _zygote() -> _Zygote | None:
+    """This worker's zygote, started on first use (None where AERO_TWIN_TEST_ZYGOTE=0 asks for fresh
+    interpreters throughout)."""
+    if os.environ.get("AERO_TWIN_TEST_ZYGOTE", "1") == "0":
+        return None
+    if not _ZYGOTE:
+        import atexit
+        env = dict(os.environ)
+        env.setdefault("MPLBACKEND", "Agg")
+        _ZYGOTE.append(_Zygote(env))
+        atexit.register(_ZYGOTE[0].close)
+    return _ZYGOTE[0]
 
 
 def sigkill_logging_child(tmp_path: Path, source: str, mode: str, after_s: float = 2.5):
