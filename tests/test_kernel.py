@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from controllers.registry import CONTROLLERS, make_controller
 from controllers.learning import LearningBounds, LearningConfig
@@ -298,8 +299,7 @@ def test_compiled_is_refused_in_a_sentence_for_what_it_cannot_run():
 
 
 def _cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "twin", *args], capture_output=True, text=True, cwd=ROOT,
-                          env={**os.environ, **(env or {})}, timeout=300)
+    return run_cli(*args, env=env, timeout=300)
 
 
 def test_the_cli_runs_either_engine_to_the_same_summary(tmp_path):

@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import numpy as np
@@ -112,9 +111,8 @@ def test_fly_with_a_policy_against_a_lockstep_twin_reproduces_run(policy_module,
     _, where = policy_module
     spec = f"{where / 'pd_policy.py'}:act"
     with lockstep_vehicle() as url:
-        fly = subprocess.run([sys.executable, "-m", "twin", "fly", "--connect", url, "--scenario", "case1",
-                              "--controller", "policy", "--policy", spec, "--duration", "1.5", "--quiet", "--out",
-                              str(tmp_path / "fly")], capture_output=True, text=True, timeout=300, cwd=ROOT)
+        fly = run_cli("fly", "--connect", url, "--scenario", "case1", "--controller", "policy", "--policy", spec,
+                      "--duration", "1.5", "--quiet", "--out", tmp_path / "fly", timeout=300)
     assert fly.returncode == 0, fly.stderr
     run = run_cli("run", "--scenario", "case1", "--controller", "policy", "--policy", spec, "--duration", "1.5",
                   "--quiet", "--no-log", "--out", tmp_path / "run")
@@ -188,10 +186,9 @@ def test_a_policy_returning_nan_on_a_flown_vehicle_disarms_it_at_0_v(tmp_path):
     (tmp_path / "nan_policy.py").write_text(NAN_POLICY)
     log = tmp_path / "vehicle.mcap"
     with lockstep_vehicle(log=log) as url:
-        fly = subprocess.run([sys.executable, "-m", "twin", "fly", "--connect", url, "--scenario", "case1",
-                              "--controller", "policy", "--policy", f"{tmp_path / 'nan_policy.py'}:act",
-                              "--duration", "0.5", "--quiet", "--no-log", "--out", str(tmp_path / "fly")],
-                             capture_output=True, text=True, timeout=300, cwd=ROOT)
+        fly = run_cli("fly", "--connect", url, "--scenario", "case1", "--controller", "policy", "--policy",
+                      f"{tmp_path / 'nan_policy.py'}:act", "--duration", "0.5", "--quiet", "--no-log",
+                      "--out", tmp_path / "fly", timeout=300)
     assert fly.returncode == 2 and "Traceback" not in fly.stderr, fly.stderr
     assert NAN_SENTENCE in fly.stderr
     served = read_recording(log)

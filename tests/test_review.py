@@ -4,12 +4,10 @@ run's own, through the library and through ``aero-twin review``."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
+from conftest import run_cli
 from twin.core import params
 from twin.io.log import McapRecorder, read_log
 from twin.analysis.review import run_facts
@@ -113,10 +111,7 @@ def test_an_interrupted_run_reviews_as_not_completed(tmp_path):
 
 
 def cli(*args):
-    exe = ROOT / ".venv" / "bin" / "aero-twin"
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "twin"]
-    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, timeout=120, cwd=ROOT,
-                          env=dict(os.environ, MPLBACKEND="Agg"))
+    return run_cli(*args, timeout=120)
 
 
 def test_review_command_end_to_end(tmp_path):

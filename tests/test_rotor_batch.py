@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import subprocess
-import sys
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import controllers.learning as L
 import twin.envs  # noqa: F401  (registers AeroTwin-v0)
@@ -180,11 +178,10 @@ def test_the_vector_env_on_real_aero_equals_single_envs():
 
 def _draws_csv(tmp_path, engine):
     out = tmp_path / engine
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    cmd = [sys.executable, "-m", "twin", "sweep", "--params", "real-aero", "--controller", "thesis-pd",
+    cmd = ["sweep", "--params", "real-aero", "--controller", "thesis-pd",
            "--vary", "Cy=20%", "--vary", "main.J=10%", "--n", "4", "--duration", "0.4", "--seed", "3",
            "--workers", "1", "--engine", engine, "--quiet", "--out", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    proc = run_cli(*cmd, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert json.loads((out / "summary.json").read_text())["engine"] == engine      # the record names what ran
     with open(out / "draws.csv") as f:

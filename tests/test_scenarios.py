@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 import tomli_w
 
 from twin.sim import scenarios
@@ -142,10 +143,8 @@ def test_an_unknown_key_in_a_controllers_table_is_one_sentence(tmp_path, table, 
 
 
 def test_scenario_check_shows_every_controllers_table(tmp_path):
-    import subprocess
-    import sys
     path = _file(tmp_path, "duration_s = 10\n[pid]\nomega = [2.0, 2.5]\n")
-    r = subprocess.run([sys.executable, "-m", "twin", "scenario", "check", str(path)], capture_output=True, text=True)
+    r = run_cli("scenario", "check", path)
     assert r.returncode == 0, r.stderr
     assert "[pid] omega = [2.0, 2.5], zeta = [0.7, 0.7]" in r.stdout
     assert "[lqr] (the defaults) q = [200.0, 75.0, 0.0, 0.0]" in r.stdout and "[learning] (the defaults)" in r.stdout

@@ -5,12 +5,11 @@ from __future__ import annotations
 import csv
 import json
 import os
-import subprocess
-import sys
 import warnings
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from twin.core import params
 
@@ -183,8 +182,7 @@ def test_cli_end_to_end_on_mujoco(tmp_path, capsys):
     (["--vary", "Jp=20%", "--scenario", "nowhere.toml"], "neither a built-in"),
 ])
 def test_cli_refusals_are_one_sentence_and_exit_2(argv, says, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "twin", "sweep", *argv, "--out", str(tmp_path / "x"), "--quiet"],
-                          capture_output=True, text=True, timeout=120)
+    proc = run_cli("sweep", *argv, "--out", tmp_path / "x", "--quiet", timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert says in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0
