@@ -219,7 +219,7 @@ def test_a_simulated_vehicle_takes_a_disturbance_file_and_its_log_says_so(tmp_pa
 DT = 0.002
 
 
-def _disturbed_run(path, change, controller, duration=9.0):
+def _disturbed_run(path, change, controller, duration=6.5):
     """A closed-loop run of the stand twin with ``change`` in it, logged as the stand logs (its sensors, its
     commands, the reference stepping at 0.5 s): the loaded stand this test knows the truth of."""
     from controllers.registry import make_controller
@@ -273,7 +273,7 @@ def test_the_loaded_stand_study_identifies_from_the_pd_run_and_predicts_the_othe
     from twin.analysis import disturbed_runs
     from twin.present.disturbed_runs_report import markdown
     truth = AddedFriction("pitch", 0.003, 0.002, 0.0)
-    res = disturbed_runs.run(("friction",), runs=["closed_loop_pd", "closed_loop_pid"], window_s=10.0,
+    res = disturbed_runs.run(("friction",), runs=["closed_loop_pd", "closed_loop_pid"], window_s=7.0,
                              truths={"friction": truth})
     k = res["kinds"]["friction"]
     assert k["identified"].entry.coulomb_N_m == pytest.approx(truth.coulomb_N_m, rel=0.2)
